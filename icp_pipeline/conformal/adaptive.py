@@ -1,0 +1,320 @@
+"""Adaptive conformal inference for ACP-A / ACP-W (SPEC §6; Gibbs & Candès 2021).
+
+Per prediction step ``tau`` the miscoverage target ``delta^tau`` is adapted online::
+
+    delta^tau <- delta^tau + gamma * (alpha - g^tau),   delta_0 = alpha,
+
+where ``g^tau`` aggregates the miss indicators ``err_i = 1[s_i > r_{t-tau}^tau]`` of the humans
+scored at this step: the mean (ACP-A) or the max (ACP-W). A miss lowers ``delta`` and so raises the
+next radius; a step without misses raises ``delta`` and lowers it. When no human could be scored
+for some ``tau`` at a step (e.g. ``t < tau`` or nobody valid at both ``t - tau`` and ``t``) there
+is no feedback and ``delta^tau`` is left unchanged.
+
+The radius is the ``ceil((n + 1)(1 - delta))``-th smallest score of the sliding window of the last
+``window`` steps (30 steps = 7.5 s), with the edge cases of SPEC §6 step 4.
+
+All functions are pure; :class:`AciState` is immutable and :func:`acp_step` returns a new one.
+Shapes: ``T_pred`` prediction steps, ``n_tau`` scores of one tau at one step, ``n`` pooled scores.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from icp_pipeline.conformal.quantile import _check_alpha, _check_scores, conformal_rank
+
+__all__ = [
+    "AGGREGATIONS",
+    "AciState",
+    "aci_radius",
+    "aci_update",
+    "acp_step",
+]
+
+Aggregation = Literal["mean", "max"]
+AGGREGATIONS: tuple[str, ...] = ("mean", "max")
+DEFAULT_WINDOW = 30
+
+
+def _check_gamma(gamma: float) -> float:
+    g = float(gamma)
+    if not (g > 0.0 and math.isfinite(g)):
+        raise ValueError(f"gamma must be a finite positive step size, got {gamma!r}")
+    return g
+
+
+def _check_aggregation(aggregation: str) -> None:
+    if aggregation not in AGGREGATIONS:
+        raise ValueError(f"aggregation must be one of {AGGREGATIONS}, got {aggregation!r}")
+
+
+def _as_delta(delta: ArrayLike) -> NDArray[np.float64]:
+    d = np.array(delta, dtype=np.float64)  # a copy: never alias the caller's array
+    if d.ndim != 1 or d.shape[0] == 0:
+        raise ValueError(f"delta must have shape (T_pred,) with T_pred >= 1, got {d.shape}")
+    if np.isnan(d).any():
+        raise ValueError(f"delta must not contain NaN, got {d!r}")
+    return d
+
+
+def _frozen(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    a.setflags(write=False)
+    return a
+
+
+def aci_update(
+    delta: ArrayLike,
+    errors: Sequence[ArrayLike],
+    gamma: float,
+    alpha: float,
+    aggregation: Aggregation = "mean",
+) -> NDArray[np.float64]:
+    """One adaptive-conformal update of the per-tau miscoverage levels.
+
+    Parameters
+    ----------
+    delta : array_like, shape (T_pred,)
+        Current levels ``delta^tau`` (any real value; they may leave [0, 1]).
+    errors : sequence of T_pred array_like, each shape (n_tau,)
+        Miss indicators of the humans scored for each tau at this step (bool, or numbers in
+        [0, 1]). An empty array means no feedback for that tau.
+    gamma : float
+        Step size, > 0 (SPEC: 0.05 for ACP-A, 0.01 for ACP-W).
+    alpha : float
+        Target miscoverage in (0, 1).
+    aggregation : {"mean", "max"}
+        How the indicators of one tau are combined: ``"mean"`` (ACP-A) or ``"max"`` (ACP-W).
+
+    Returns
+    -------
+    ndarray, shape (T_pred,)
+        New levels ``delta + gamma * (alpha - g)``; entries with no feedback are unchanged.
+
+    Raises
+    ------
+    ValueError
+        On a length mismatch, indicators outside [0, 1], or invalid ``gamma``, ``alpha`` or
+        ``aggregation``.
+    """
+    d = _as_delta(delta)
+    g_step = _check_gamma(gamma)
+    a = _check_alpha(alpha)
+    _check_aggregation(aggregation)
+    if len(errors) != d.shape[0]:
+        raise ValueError(f"errors must hold T_pred={d.shape[0]} arrays, got {len(errors)}")
+    for j, e in enumerate(errors):
+        ej = np.asarray(e, dtype=np.float64)
+        if ej.ndim != 1:
+            raise ValueError(f"errors for tau={j + 1} must have shape (n_tau,), got {ej.shape}")
+        if ej.size == 0:
+            continue
+        if not ((ej >= 0.0) & (ej <= 1.0)).all():
+            raise ValueError(f"errors for tau={j + 1} must lie in [0, 1], got {ej!r}")
+        g = ej.mean() if aggregation == "mean" else ej.max()
+        d[j] += g_step * (a - g)
+    return d
+
+
+def aci_radius(scores: ArrayLike, delta: float) -> float:
+    """Adaptive-conformal radius of one tau (SPEC §6 step 4).
+
+    Parameters
+    ----------
+    scores : array_like, shape (n,)
+        Calibration window: non-negative finite scores of the last ``window`` steps, ``n >= 0``.
+    delta : float
+        Current level ``delta^tau``.
+
+    Returns
+    -------
+    float
+        ``+inf`` if ``delta <= 0``; else ``0`` if ``delta >= 1`` or ``n == 0``; else the
+        ``ceil((n + 1)(1 - delta))``-th smallest score, or ``+inf`` when that rank exceeds ``n``.
+        (The checks apply in this order, so ``delta <= 0`` gives ``+inf`` even with no scores.)
+
+    Raises
+    ------
+    ValueError
+        If ``delta`` is NaN or the scores are not 1-D, finite and non-negative.
+    """
+    s = np.asarray(scores, dtype=np.float64)
+    if s.ndim != 1:
+        raise ValueError(f"scores must have shape (n,), got shape {s.shape}")
+    d = float(delta)
+    if math.isnan(d):
+        raise ValueError("delta must not be NaN")
+    _check_scores(s)
+    if d <= 0.0:
+        return math.inf
+    n = int(s.shape[0])
+    if d >= 1.0 or n == 0:
+        return 0.0
+    k = conformal_rank(n, d)
+    if k > n:
+        return math.inf
+    return float(np.partition(s, k - 1)[k - 1])
+
+
+@dataclass(frozen=True, slots=True)
+class AciState:
+    """Immutable ACP state: per-tau levels and the sliding calibration window.
+
+    Attributes
+    ----------
+    delta : ndarray, shape (T_pred,)
+        Current levels ``delta^tau`` (read-only).
+    window : tuple of tuple of ndarray
+        One entry per recent step (oldest first, at most the window length); each entry holds
+        T_pred read-only arrays of shape (n_tau,) with the scores that step contributed.
+    """
+
+    delta: NDArray[np.float64]
+    window: tuple[tuple[NDArray[np.float64], ...], ...] = ()
+
+    def __post_init__(self) -> None:
+        d = _as_delta(self.delta)
+        object.__setattr__(self, "delta", _frozen(d))
+        for entry in self.window:
+            if len(entry) != d.shape[0]:
+                raise ValueError(
+                    f"every window entry must hold T_pred={d.shape[0]} arrays, got {len(entry)}"
+                )
+
+    @classmethod
+    def initial(cls, alpha: float, t_pred: int) -> AciState:
+        """State at the start of an episode: ``delta_0 = alpha`` for every tau, empty window.
+
+        Parameters
+        ----------
+        alpha : float
+            Target miscoverage in (0, 1).
+        t_pred : int
+            Prediction horizon T_pred >= 1.
+
+        Returns
+        -------
+        AciState
+            ``delta`` of shape (T_pred,) filled with ``alpha``; no window entries.
+        """
+        a = _check_alpha(alpha)
+        if int(t_pred) != t_pred or t_pred < 1:
+            raise ValueError(f"t_pred must be a positive integer, got {t_pred!r}")
+        return cls(delta=np.full(int(t_pred), a, dtype=np.float64), window=())
+
+    @property
+    def t_pred(self) -> int:
+        """Prediction horizon T_pred."""
+        return int(self.delta.shape[0])
+
+    def pooled(self, tau_index: int) -> NDArray[np.float64]:
+        """All window scores of one tau.
+
+        Parameters
+        ----------
+        tau_index : int
+            0-based index of tau (tau = tau_index + 1).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            Concatenation over the window's steps (oldest first).
+        """
+        parts = [entry[tau_index] for entry in self.window]
+        if not parts:
+            return np.empty(0, dtype=np.float64)
+        return np.concatenate(parts)
+
+    @property
+    def n(self) -> NDArray[np.int64]:
+        """Calibration-set size per tau, shape (T_pred,)."""
+        counts = np.zeros(self.t_pred, dtype=np.int64)
+        for entry in self.window:
+            counts += np.fromiter((e.shape[0] for e in entry), dtype=np.int64, count=self.t_pred)
+        return counts
+
+
+def acp_step(
+    state: AciState,
+    new_scores_per_tau: Sequence[ArrayLike],
+    radii_then: ArrayLike,
+    gamma: float,
+    alpha: float,
+    aggregation: Aggregation = "mean",
+    window: int = DEFAULT_WINDOW,
+) -> tuple[AciState, NDArray[np.float64]]:
+    """One ACP step: update delta from this step's misses, slide the window, compute radii.
+
+    For each tau: ``err_i = 1[s_i > radii_then[tau]]`` over the new scores, ``delta^tau`` is
+    updated with :func:`aci_update` (no update when there is no new score), the scores are
+    appended to the window (the oldest step drops out once it holds ``window`` steps; a step
+    contributes an entry even when it has no scores), and the radius is :func:`aci_radius` of the
+    pooled window with the new ``delta^tau``.
+
+    Parameters
+    ----------
+    state : AciState
+        State after the previous step (``AciState.initial(alpha, T_pred)`` at t = 0).
+    new_scores_per_tau : sequence of T_pred array_like, each shape (n_tau,)
+        For each tau, scores ``s_i = |x_hat_i^{t|t-tau} - x_i^t|`` of the humans valid at
+        ``t - tau`` and ``t`` (empty when no such prediction exists).
+    radii_then : array_like, shape (T_pred,)
+        Radius ``r_{t-tau}^tau`` in use when each tau-step prediction was made (``+inf`` allowed;
+        NaN allowed only where there is no new score).
+    gamma : float
+        Step size > 0.
+    alpha : float
+        Target miscoverage in (0, 1).
+    aggregation : {"mean", "max"}
+        ``"mean"`` for ACP-A, ``"max"`` for ACP-W.
+    window : int
+        Number of most recent steps kept in the calibration window (SPEC: 30).
+
+    Returns
+    -------
+    new_state : AciState
+        Updated levels and window; ``new_state.n`` gives the calibration sizes per tau.
+    radii : ndarray, shape (T_pred,)
+        Radii ``r_t^tau`` for the prediction made at this step.
+
+    Raises
+    ------
+    ValueError
+        On length mismatches, invalid scores, NaN radii where scores exist, or invalid parameters.
+    """
+    t_pred = state.t_pred
+    if int(window) != window or window < 1:
+        raise ValueError(f"window must be a positive integer number of steps, got {window!r}")
+    if len(new_scores_per_tau) != t_pred:
+        raise ValueError(
+            f"new_scores_per_tau must hold T_pred={t_pred} arrays, got {len(new_scores_per_tau)}"
+        )
+    r_then = np.asarray(radii_then, dtype=np.float64)
+    if r_then.shape != (t_pred,):
+        raise ValueError(f"radii_then must have shape ({t_pred},), got {r_then.shape}")
+    scores: list[NDArray[np.float64]] = []
+    errors: list[NDArray[np.bool_]] = []
+    for j, raw in enumerate(new_scores_per_tau):
+        s = np.array(raw, dtype=np.float64)  # a copy, frozen below
+        if s.ndim != 1:
+            raise ValueError(f"scores for tau={j + 1} must have shape (n_tau,), got {s.shape}")
+        _check_scores(s, what=f"scores for tau={j + 1}")
+        if s.size and not (r_then[j] >= 0.0):  # rejects NaN and negative radii
+            raise ValueError(
+                f"radii_then[{j}] (tau={j + 1}) must be a non-negative radius, got {r_then[j]!r}"
+            )
+        scores.append(_frozen(s))
+        errors.append(s > r_then[j])
+    delta = aci_update(state.delta, errors, gamma, alpha, aggregation)
+    new_window = (*state.window, tuple(scores))[-int(window) :]
+    new_state = AciState(delta=delta, window=new_window)
+    radii = np.array(
+        [aci_radius(new_state.pooled(j), float(delta[j])) for j in range(t_pred)],
+        dtype=np.float64,
+    )
+    return new_state, radii

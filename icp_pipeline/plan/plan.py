@@ -1,0 +1,88 @@
+"""The result of one MPC solve and the planner interface every solver implements."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, Protocol
+
+import numpy as np
+
+__all__ = ["PLAN_STATUSES", "Plan", "PlanStatus", "Planner"]
+
+PlanStatus = Literal["solved", "infeasible", "max_iter"]
+PLAN_STATUSES: tuple[str, ...] = ("solved", "infeasible", "max_iter")
+
+
+@dataclass(frozen=True, slots=True)
+class Plan:
+    """One MPC solution. H plan steps.
+
+    Attributes
+    ----------
+    status : {"solved", "infeasible", "max_iter"}
+        ``"solved"``: SCP converged and the plan satisfies the true constraints (start,
+        dynamics, velocity limit, collision distances) within the configured tolerance.
+        ``"max_iter"``: SCP stopped before converging; the plan still satisfies the true
+        constraints. ``"infeasible"``: no feasible plan was found; ``positions`` is then the
+        stationary plan at the start, ``velocities`` zero and ``cost`` +inf: do not execute it.
+    positions : ndarray, shape (H+1, 2)
+        p_0..p_H; p_0 is the start. Read-only.
+    velocities : ndarray, shape (H, 2)
+        v_0..v_{H-1} with p_{k+1} = p_k + v_k dt. Read-only.
+    cost : float
+        The SPEC §3 objective at this plan (regularisation included when it was active).
+    iterations : int
+        SCP iterations (QP solves) spent, restarts included.
+    solve_time : float
+        Wall-clock seconds of the ``solve`` call.
+    """
+
+    status: PlanStatus
+    positions: np.ndarray
+    velocities: np.ndarray
+    cost: float
+    iterations: int
+    solve_time: float
+
+    def __post_init__(self) -> None:
+        if self.status not in PLAN_STATUSES:
+            raise ValueError(f"status: must be one of {PLAN_STATUSES}, got {self.status!r}")
+        positions = np.array(self.positions, dtype=np.float64)
+        velocities = np.array(self.velocities, dtype=np.float64)
+        if positions.ndim != 2 or positions.shape[1] != 2 or positions.shape[0] < 2:
+            raise ValueError(f"positions: expected shape (H+1, 2), got {positions.shape}")
+        if velocities.shape != (positions.shape[0] - 1, 2):
+            raise ValueError(
+                f"velocities: expected shape ({positions.shape[0] - 1}, 2) to match positions, "
+                f"got {velocities.shape}"
+            )
+        positions.flags.writeable = False
+        velocities.flags.writeable = False
+        # Frozen dataclass: the validated, read-only copies replace the inputs.
+        object.__setattr__(self, "positions", positions)
+        object.__setattr__(self, "velocities", velocities)
+
+    @property
+    def horizon(self) -> int:
+        """H, the number of plan steps."""
+        return self.velocities.shape[0]
+
+
+class Planner(Protocol):
+    """An MPC solver for SPEC §3. N humans, T_pred prediction steps, H plan steps."""
+
+    def solve(
+        self,
+        start: np.ndarray,
+        goal: np.ndarray,
+        predictions: np.ndarray,
+        radii: np.ndarray,
+        previous: Plan | None = None,
+    ) -> Plan:
+        """Plan from ``start`` (2,) toward ``goal`` (2,) around ``predictions`` (N, T_pred, 2).
+
+        ``radii`` (T_pred,) are the conformal margins added to the collision distance at each
+        prediction step; ``previous`` (a plan with the same H) adds the regularisation term and
+        warm-starts the solve. Infeasibility is reported as ``status``, never raised.
+        """
+        ...

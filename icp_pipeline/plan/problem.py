@@ -1,0 +1,284 @@
+"""Problem data of one MPC solve and the geometry both SCP planners share (SPEC §3).
+
+Shapes: N humans, T_pred prediction steps, C = ``n_collision_steps`` constrained plan steps
+(tau = 1..C), H plan steps (positions p_0..p_H, velocities v_0..v_{H-1}), F velocity-limit faces.
+
+The velocity limit is written once as two-sided face rows |c_f . v| <= b for every face normal
+c_f: the box is the two axes with b = v_max; the norm limit is the inscribed regular M-gon, whose
+M faces pair into M / 2 two-sided rows with b = v_max cos(pi / M).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from icp_pipeline.plan.config import MpcConfig
+from icp_pipeline.plan.plan import Plan
+
+__all__ = [
+    "Problem",
+    "infeasible_plan",
+    "linearise",
+    "make_problem",
+    "max_violation",
+    "objective",
+    "rollout",
+    "stationary_guess",
+    "straight_line_guess",
+    "velocity_faces",
+]
+
+# Below this distance a linearisation point sits on the predicted centre and has no direction.
+_DEGENERATE = 1e-9
+
+
+@dataclass(frozen=True, slots=True)
+class Problem:
+    """Validated inputs of one solve.
+
+    Attributes
+    ----------
+    start, goal : ndarray, shape (2,)
+    obstacles : ndarray, shape (N, C, 2)
+        Predicted human centres at plan steps tau = 1..C.
+    clearance : ndarray, shape (C,)
+        Required centre distance robot_radius + human_radius + radii[tau - 1]; may hold +inf.
+    previous : ndarray, shape (H+1, 2), or None
+        Positions of the plan to regularise toward (and to warm-start from).
+    """
+
+    start: np.ndarray
+    goal: np.ndarray
+    obstacles: np.ndarray
+    clearance: np.ndarray
+    previous: np.ndarray | None
+
+    @property
+    def n_humans(self) -> int:
+        return self.obstacles.shape[0]
+
+    @property
+    def unbounded(self) -> bool:
+        """True when an infinite radius applies to some human: no plan can satisfy it."""
+        return self.n_humans > 0 and not bool(np.all(np.isfinite(self.clearance)))
+
+
+def make_problem(
+    config: MpcConfig,
+    start: np.ndarray,
+    goal: np.ndarray,
+    predictions: np.ndarray,
+    radii: np.ndarray,
+    previous: Plan | None,
+) -> Problem:
+    """Validate the arguments of ``Planner.solve`` and gather them as a ``Problem``.
+
+    Parameters
+    ----------
+    start, goal : array_like, shape (2,)
+    predictions : array_like, shape (N, T_pred, 2), T_pred >= C
+    radii : array_like, shape (T_pred,), each >= 0 (+inf allowed; NaN is not)
+    previous : Plan with H = config.horizon, or None
+
+    Raises
+    ------
+    ValueError
+        Naming the argument whose shape or values are wrong.
+    """
+    start_arr = _finite_array("start", start, (2,))
+    goal_arr = _finite_array("goal", goal, (2,))
+    pred = _as_float64("predictions", predictions)
+    n_steps = config.n_collision_steps
+    if pred.ndim != 3 or pred.shape[2] != 2 or pred.shape[1] < n_steps:
+        raise ValueError(
+            f"predictions: expected shape (N, T_pred, 2) with T_pred >= {n_steps}, "
+            f"got {pred.shape}"
+        )
+    if not np.all(np.isfinite(pred)):
+        raise ValueError("predictions: must be finite")
+    rad = _as_float64("radii", radii)
+    if rad.shape != (pred.shape[1],):
+        raise ValueError(
+            f"radii: expected shape (T_pred,) = ({pred.shape[1]},) to match predictions, "
+            f"got {rad.shape}"
+        )
+    # +inf is a legitimate conformal radius (undersized / adaptive CP); it means infeasible.
+    if np.any(np.isnan(rad)) or np.any(rad < 0):
+        raise ValueError(f"radii: must be >= 0 (+inf allowed), got {rad}")
+    prev = None
+    if previous is not None:
+        if not isinstance(previous, Plan):
+            raise ValueError(f"previous: expected a Plan or None, got {type(previous).__name__}")
+        if previous.horizon != config.horizon:
+            raise ValueError(
+                f"previous: expected a plan with horizon {config.horizon}, "
+                f"got {previous.horizon}"
+            )
+        if not np.all(np.isfinite(previous.positions)):
+            raise ValueError("previous: positions must be finite")
+        prev = previous.positions
+    clearance = config.robot_radius + config.human_radius + rad[:n_steps]
+    return Problem(start_arr, goal_arr, pred[:, :n_steps].copy(), clearance, prev)
+
+
+def velocity_faces(config: MpcConfig) -> tuple[np.ndarray, float]:
+    """Face normals (F, 2) and bound b of the velocity limit |c_f . v| <= b."""
+    if config.velocity_limit == "box":
+        return np.eye(2), config.v_max
+    sides = config.polygon_sides
+    # Inscribed M-gon: vertices on the circle at 2 pi j / M, faces normal at (2j + 1) pi / M.
+    angles = (2 * np.arange(sides // 2) + 1) * math.pi / sides
+    faces = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return faces, config.v_max * math.cos(math.pi / sides)
+
+
+def straight_line_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
+    """Positions (H+1, 2) moving straight at v_max toward the goal and stopping on it."""
+    offset = problem.goal - problem.start
+    distance = float(np.linalg.norm(offset))
+    if distance == 0.0:
+        return stationary_guess(problem, config)
+    travelled = np.minimum(np.arange(config.horizon + 1) * config.dt * config.v_max, distance)
+    return problem.start + travelled[:, None] * (offset / distance)
+
+
+def stationary_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
+    """Positions (H+1, 2) all at the start (velocities zero)."""
+    return np.repeat(problem.start[None, :], config.horizon + 1, axis=0)
+
+
+def linearise(
+    positions: np.ndarray, problem: Problem, margin: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent half-planes of the collision discs at the iterate.
+
+    Each constraint |p_tau - x_i^tau| >= d_tau becomes n . p_tau >= n . x_i^tau + d_tau + margin
+    with n the unit direction from x_i^tau to the iterate's p_tau. The half-plane lies outside
+    the disc, so a point satisfying it satisfies the true constraint (conservative).
+
+    Parameters
+    ----------
+    positions : ndarray, shape (H+1, 2)
+        The linearisation point.
+    problem : Problem
+    margin : float
+        Tightening (m) that absorbs the QP solver's tolerance.
+
+    Returns
+    -------
+    normals : ndarray, shape (N, C, 2)
+    lower : ndarray, shape (N, C)
+    """
+    steps = problem.clearance.shape[0]
+    offsets = positions[None, 1 : steps + 1] - problem.obstacles
+    lengths = np.linalg.norm(offsets, axis=-1, keepdims=True)
+    degenerate = lengths[..., 0] < _DEGENERATE
+    if np.any(degenerate):
+        # The iterate sits on a predicted centre: push away from it along start - centre
+        # (any fixed direction keeps the result deterministic).
+        away = problem.start - problem.obstacles[degenerate]
+        away_len = np.linalg.norm(away, axis=-1, keepdims=True)
+        fallback = np.where(away_len > _DEGENERATE, away, [1.0, 0.0])
+        offsets[degenerate] = fallback
+        lengths[degenerate] = np.linalg.norm(fallback, axis=-1, keepdims=True)
+    normals = offsets / lengths
+    lower = np.einsum("ncj,ncj->nc", normals, problem.obstacles) + problem.clearance + margin
+    return normals, lower
+
+
+def rollout(positions: np.ndarray, config: MpcConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Re-derive exact dynamics from a QP solution.
+
+    Velocities are the position differences scaled into the velocity limit (they exceed it only
+    by the QP tolerance); positions are re-integrated from p_0 so that p_{k+1} = p_k + v_k dt
+    holds to rounding.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (H+1, 2)
+
+    Returns
+    -------
+    positions : ndarray, shape (H+1, 2)
+    velocities : ndarray, shape (H, 2)
+    """
+    faces, bound = velocity_faces(config)
+    velocities = np.diff(positions, axis=0) / config.dt
+    load = np.max(np.abs(velocities @ faces.T), axis=1) / bound
+    velocities = velocities / np.maximum(load, 1.0)[:, None]
+    steps = np.cumsum(velocities * config.dt, axis=0)
+    return np.vstack([positions[:1], positions[0] + steps]), velocities
+
+
+def max_violation(
+    positions: np.ndarray, velocities: np.ndarray, problem: Problem, config: MpcConfig
+) -> float:
+    """Largest violation of the true constraints (start, dynamics, limit, collision), >= 0.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (H+1, 2)
+    velocities : ndarray, shape (H, 2)
+    """
+    start = np.max(np.abs(positions[0] - problem.start))
+    dynamics = np.max(np.abs(np.diff(positions, axis=0) - velocities * config.dt))
+    if config.velocity_limit == "box":
+        limit = np.max(np.abs(velocities)) - config.v_max
+    else:
+        limit = np.max(np.linalg.norm(velocities, axis=1)) - config.v_max
+    worst = max(0.0, float(start), float(dynamics), float(limit))
+    if problem.n_humans:
+        steps = problem.clearance.shape[0]
+        distances = np.linalg.norm(positions[None, 1 : steps + 1] - problem.obstacles, axis=-1)
+        worst = max(worst, float(np.max(problem.clearance - distances)))
+    return worst
+
+
+def objective(
+    positions: np.ndarray, velocities: np.ndarray, problem: Problem, config: MpcConfig
+) -> float:
+    """SPEC §3 cost of a plan; the regularisation term only when ``problem.previous`` is set.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (H+1, 2)
+    velocities : ndarray, shape (H, 2)
+    """
+    cost = config.w_goal * np.sum((positions - problem.goal) ** 2)
+    cost += config.w_smooth * np.sum(np.diff(velocities, axis=0) ** 2)
+    if problem.previous is not None:
+        cost += config.w_reg * np.sum((positions - problem.previous) ** 2)
+    return float(cost)
+
+
+def infeasible_plan(
+    problem: Problem, config: MpcConfig, iterations: int, solve_time: float
+) -> Plan:
+    """The ``"infeasible"`` result: stationary at the start, zero velocities, cost +inf."""
+    return Plan(
+        status="infeasible",
+        positions=stationary_guess(problem, config),
+        velocities=np.zeros((config.horizon, 2)),
+        cost=math.inf,
+        iterations=iterations,
+        solve_time=solve_time,
+    )
+
+
+def _as_float64(name: str, value: object) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name}: expected a float array, got {type(value).__name__}") from error
+
+
+def _finite_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    array = _as_float64(name, value)
+    if array.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name}: must be finite, got {array}")
+    return array.copy()

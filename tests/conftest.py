@@ -1,0 +1,14 @@
+"""Shared fixtures: tiny synthetic crowds, the reference-data folder."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+ORCA_REFERENCE = REPO_ROOT.parent / "shared" / "orca_reference"
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)

@@ -1,0 +1,161 @@
+import numpy as np
+import pytest
+
+from icp_pipeline.sim import (
+    CrowdConfig,
+    case_rng,
+    circle_crossing,
+    from_scenarios,
+    initial_state,
+    rollout,
+    step,
+    termination,
+)
+
+
+def two_body_state(robot, human, config, robot_goal=(10.0, 0.0), human_goal=(-10.0, 0.0)):
+    return initial_state([robot], [robot_goal], [[human]], [[human_goal]], [[1.0]], config)
+
+
+def test_termination_flags_on_hand_built_states():
+    cfg = CrowdConfig()
+    collide = two_body_state((0.0, 0.0), (0.79, 0.0), cfg)
+    clear = two_body_state((0.0, 0.0), (0.81, 0.0), cfg)
+    at_goal = two_body_state((9.7, 0.0), (0.0, 5.0), cfg)
+    flags = termination(collide, cfg)
+    assert flags.collision[0] and not flags.reached[0] and not flags.timeout[0]
+    assert not termination(clear, cfg).done[0]
+    assert termination(at_goal, cfg).reached[0]
+    # collision takes precedence over reaching the goal, timeout over both
+    both = two_body_state((9.7, 0.0), (9.7, 0.5), cfg)
+    assert termination(both, cfg).collision[0] and not termination(both, cfg).reached[0]
+    late = initial_state([[9.7, 0.0]], [[10.0, 0.0]], [[[9.7, 0.5]]], [[[0, 0]]], [[1.0]], cfg,
+                         step=cfg.max_steps)  # fmt: skip
+    flags = termination(late, cfg)
+    assert flags.timeout[0] and not flags.collision[0] and not flags.reached[0]
+    assert cfg.max_steps == 196
+
+
+def test_step_is_pure_and_moves_robot_by_command():
+    cfg = CrowdConfig()
+    state = from_scenarios([circle_crossing(5, case_rng(0, 0))], cfg)
+    before = state.human_pos.copy()
+    new = step(state, [[0.5, -0.25]], cfg)
+    np.testing.assert_array_equal(state.human_pos, before)
+    np.testing.assert_allclose(new.robot_pos, state.robot_pos + 0.25 * np.array([[0.5, -0.25]]))
+    np.testing.assert_allclose(new.human_pos, state.human_pos + 0.25 * new.human_vel)
+    assert new.step == 1 and state.step == 0
+
+
+def test_humans_react_to_a_visible_robot_only():
+    seen, unseen = CrowdConfig(), CrowdConfig(robot_visible=False)
+    # robot standing right in the human's way
+    args = ((0.0, 0.0), (-1.5, 0.0))
+    v_seen = step(two_body_state(*args, seen, human_goal=(5.0, 0.0)), [[0.0, 0.0]], seen).human_vel
+    v_unseen = step(two_body_state(*args, unseen, human_goal=(5.0, 0.0)), [[0.0, 0.0]], unseen)
+    np.testing.assert_allclose(v_unseen.human_vel[0, 0], [1.0, 0.0])
+    assert not np.allclose(v_seen[0, 0], [1.0, 0.0])
+
+
+def test_social_force_head_on_agents_never_overlap_and_both_progress():
+    cfg = CrowdConfig(human_model="social_force", robot_visible=False)
+    state = initial_state([[0.0, 20.0]], [[0.0, 20.0]], [[[-4.0, 0.05], [4.0, -0.05]]],
+                          [[[4.0, 0.0], [-4.0, 0.0]]], [[1.0, 1.0]], cfg)  # fmt: skip
+    min_gap = np.inf
+    for _ in range(80):
+        state = step(state, [[0.0, 0.0]], cfg)
+        min_gap = min(min_gap, np.linalg.norm(state.human_pos[0, 0] - state.human_pos[0, 1]))
+    assert min_gap >= 0.8 - 0.1
+    assert state.human_pos[0, 0, 0] > 3.0 and state.human_pos[0, 1, 0] < -3.0
+
+
+def test_goal_shifts_fire_exactly_when_remaining_distance_falls_below_threshold():
+    cfg = CrowdConfig(goal_shifts=True)
+    scenarios = [circle_crossing(10, case_rng(1, k)) for k in range(4)]
+    state = from_scenarios(scenarios, cfg, np.random.default_rng(0))
+    assert np.all(state.shift_pending.sum(axis=2) >= 1)
+    assert np.all(np.diff(state.shift_threshold, axis=2) <= 0)  # largest threshold first
+    goals0 = state.human_goal.copy()
+    for _ in range(120):
+        new = step(state, np.zeros((4, 2)), cfg)
+        remaining = np.linalg.norm(state.human_goal - new.human_pos, axis=-1)  # before any shift
+        fired = state.shift_pending & ~new.shift_pending
+        assert np.all(fired.sum(axis=2) <= 1)  # one threshold at a time
+        b, i, s = np.nonzero(fired)
+        assert np.all(remaining[b, i] < state.shift_threshold[b, i, s])
+        first = np.argmax(state.shift_pending, axis=2)
+        waiting = state.shift_pending.any(axis=2) & ~fired.any(axis=2)
+        thr = np.take_along_axis(state.shift_threshold, first[..., None], axis=2)[..., 0]
+        assert np.all(remaining[waiting] >= thr[waiting])
+        shifted = fired.any(axis=2)
+        assert np.all((new.human_goal != state.human_goal).any(axis=-1) <= shifted)
+        for bb, ii in zip(*np.nonzero(shifted & (new.human_goal != state.human_goal).any(-1))):
+            others = np.vstack([new.robot_pos[bb], new.robot_goal[bb],
+                                np.delete(new.human_pos[bb], ii, 0),
+                                np.delete(new.human_goal[bb], ii, 0)])  # fmt: skip
+            assert np.linalg.norm(others - new.human_goal[bb, ii], axis=1).min() >= 1.05
+        state = new
+    moved = np.linalg.norm(state.human_goal - goals0, axis=-1) > 0
+    assert moved.mean() > 0.9  # nearly every human had at least one shift
+    assert np.all(np.abs(state.human_goal - goals0) <= 2 * cfg.shift_range + 1e-9)
+
+
+def test_end_goal_change_gives_a_new_id():
+    cfg = CrowdConfig(end_goal_changes=True, robot_visible=False)
+    state = initial_state([[0.0, 20.0]], [[0.0, 20.0]], [[[0.0, 0.0]]], [[[1.0, 0.0]]], [[1.0]],
+                          cfg, np.random.default_rng(0))  # fmt: skip
+    for _ in range(8):
+        state = step(state, [[0.0, 0.0]], cfg)
+    assert state.human_id[0, 0] == 1 and state.next_id[0] == 2
+    assert np.linalg.norm(state.human_goal[0, 0] - [1.0, 0.0]) > 1.0
+
+
+def test_batch_equals_episodes_one_by_one_and_rollout_equals_steps():
+    cfg = CrowdConfig(goal_shifts=True)
+    scenarios = [circle_crossing(6, case_rng(2, k)) for k in range(3)]
+    batch = from_scenarios(scenarios, cfg, np.random.default_rng(5))
+    single_rng = np.random.default_rng(5)
+    singles = [from_scenarios([s], cfg, single_rng) for s in scenarios]
+    path = np.linspace(batch.robot_pos[0], batch.robot_pos[0] + [3.0, 0.0], 13)
+    rolled = rollout(batch, path, cfg)
+    for b, single in enumerate(singles):
+        one = rollout(single, path, cfg)
+        np.testing.assert_array_equal(rolled.humans[b], one.humans[0])
+        state = single
+        for t in range(12):
+            state = step(state, [(path[t + 1] - path[t]) / cfg.time_step], cfg)
+            np.testing.assert_array_equal(rolled.humans[b, t + 1], state.human_pos[0])
+    assert np.all(rolled.n_frames == 13)
+
+
+def test_rollout_stops_when_robot_reaches_goal():
+    cfg = CrowdConfig()
+    state = two_body_state((0.0, 0.0), (0.0, 5.0), cfg, robot_goal=(2.0, 0.0))
+    path = np.stack([np.linspace(0.0, 4.0, 17), np.zeros(17)], axis=1)  # 0.25 m per frame
+    out = rollout(state, path, cfg)
+    # frame 7 at x = 1.75 is the first within 0.4 of the goal; recording stops there
+    assert out.n_frames[0] == 8
+    np.testing.assert_allclose(out.robot[0, 7], [1.75, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "key"),
+    [({"human_model": "boids"}, "human_model"), ({"time_step": 0.0}, "time_step"),
+     ({"max_neighbors": -2}, "max_neighbors"), ({"orca_radius": -1.0}, "orca_radius")],
+)  # fmt: skip
+def test_bad_config_names_the_key(kwargs, key):
+    with pytest.raises(ValueError, match=key):
+        CrowdConfig(**kwargs)
+
+
+def test_bad_state_and_command_name_the_argument():
+    cfg = CrowdConfig()
+    with pytest.raises(ValueError, match="human_goal"):
+        initial_state([[0, 0]], [[1, 1]], [[[0, 1]]], [[[0, 1], [1, 1]]], [[1.0]], cfg)
+    with pytest.raises(ValueError, match="v_pref"):
+        initial_state([[0, 0]], [[1, 1]], [[[0, 1]]], [[[0, 2]]], [[-1.0]], cfg)
+    with pytest.raises(ValueError, match="rng"):
+        initial_state([[0, 0]], [[1, 1]], [[[0, 1]]], [[[0, 2]]], [[1.0]], CrowdConfig(goal_shifts=True))
+    state = from_scenarios([circle_crossing(3, case_rng(0, 0))], cfg)
+    with pytest.raises(ValueError, match="robot_velocity"):
+        step(state, [[np.nan, 0.0]], cfg)
