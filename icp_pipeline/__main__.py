@@ -9,21 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from icp_pipeline.sim import CrowdConfig, case_rng, circle_crossing, from_scenarios, step, termination
-from icp_pipeline.sim.orca import orca_velocities
-
-
-def orca_robot_velocity(state, config: CrowdConfig) -> np.ndarray:
-    """The robot's ORCA velocity among the humans: (B, 2)."""
-    pos = np.concatenate([state.human_pos, state.robot_pos[:, None]], axis=1)
-    vel = np.concatenate([state.human_vel, state.robot_vel[:, None]], axis=1)
-    to_goal = state.robot_goal - state.robot_pos
-    pref = np.zeros_like(pos)
-    pref[:, -1] = to_goal / np.maximum(np.linalg.norm(to_goal, axis=1, keepdims=True), 1.0)
-    radii = np.full(pos.shape[:2], config.orca_radius)
-    new = orca_velocities(pos, vel, pref, radii, np.ones(pos.shape[:2]), time_step=config.time_step,
-                          neighbor_dist=config.neighbor_dist, max_neighbors=pos.shape[1] - 1,
-                          time_horizon=config.time_horizon)  # fmt: skip
-    return new[:, -1]
+from icp_pipeline.sim.orca_robot import orca_robot_velocity
 
 
 def main(episodes: int = 5, humans: int = 10, seed: int = 0) -> None:

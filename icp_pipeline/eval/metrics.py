@@ -525,9 +525,7 @@ def aggregate(df: pd.DataFrame) -> pd.DataFrame:
     ok = stats(values[success])
     every = stats(values)
     sr_row = stats(sr.to_frame())
-    table = pd.concat([sr_row, ok]).join(
-        pd.concat([sr_row, every]).add_suffix("_all"), how="left"
-    )
+    table = pd.concat([sr_row, ok]).join(pd.concat([sr_row, every]).add_suffix("_all"), how="left")
     table["count"] = table["count"].astype(np.int64)
     table["count_all"] = table["count_all"].astype(np.int64)
     return table.loc[["sr", *AGGREGATED_METRICS]]

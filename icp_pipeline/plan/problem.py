@@ -20,6 +20,7 @@ from icp_pipeline.plan.plan import Plan
 
 __all__ = [
     "Problem",
+    "escape_guess",
     "infeasible_plan",
     "linearise",
     "make_problem",
@@ -33,6 +34,8 @@ __all__ = [
 
 # Below this distance a linearisation point sits on the predicted centre and has no direction.
 _DEGENERATE = 1e-9
+# Headings tried by ``escape_guess`` (every 11.25 degrees).
+_ESCAPE_DIRECTIONS = 32
 
 
 @dataclass(frozen=True, slots=True)
@@ -148,6 +151,36 @@ def straight_line_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
 def stationary_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
     """Positions (H+1, 2) all at the start (velocities zero)."""
     return np.repeat(problem.start[None, :], config.horizon + 1, axis=0)
+
+
+def escape_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
+    """A restart point for SCP: the best constant-velocity plan, positions (H+1, 2).
+
+    A plan that satisfies the true collision constraints (with the margin) also satisfies its
+    own tangent half-planes, so linearising there gives a feasible QP. Candidates are standing
+    still and moving at full or half the limit speed in ``_ESCAPE_DIRECTIONS`` directions; the
+    feasible candidate whose p_C ends nearest the goal wins, or if none is feasible the one
+    with the smallest violation.
+    """
+    faces, bound = velocity_faces(config)
+    angles = 2.0 * math.pi * np.arange(_ESCAPE_DIRECTIONS) / _ESCAPE_DIRECTIONS
+    directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    top_speed = bound / np.max(np.abs(directions @ faces.T), axis=1)
+    speeds = np.concatenate([[0.0], top_speed, 0.5 * top_speed])
+    velocities = speeds[:, None] * np.concatenate([directions[:1], directions, directions])
+    steps = np.arange(config.horizon + 1) * config.dt
+    guesses = problem.start + steps[None, :, None] * velocities[:, None, :]  # (K, H+1, 2)
+    n_steps = problem.clearance.shape[0]
+    if problem.n_humans == 0:
+        return guesses[0]
+    points = guesses[:, None, 1 : n_steps + 1]  # (K, 1, C, 2)
+    gaps = np.linalg.norm(points - problem.obstacles[None], axis=-1) - problem.clearance
+    worst = np.min(gaps, axis=(1, 2)) - config.collision_margin  # (K,)
+    feasible = worst >= 0.0
+    if not np.any(feasible):
+        return guesses[int(np.argmax(worst))]
+    progress = np.linalg.norm(guesses[:, n_steps] - problem.goal, axis=1)
+    return guesses[int(np.argmin(np.where(feasible, progress, np.inf)))]
 
 
 def linearise(

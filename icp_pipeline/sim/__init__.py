@@ -12,6 +12,7 @@ from icp_pipeline.sim.crowd import (
     termination,
 )
 from icp_pipeline.sim.orca import orca_velocities
+from icp_pipeline.sim.orca_robot import orca_robot_velocity
 from icp_pipeline.sim.scenario import CircleCrossingConfig, Scenario, case_rng, circle_crossing
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "circle_crossing",
     "from_scenarios",
     "initial_state",
+    "orca_robot_velocity",
     "orca_velocities",
     "rollout",
     "step",

@@ -65,7 +65,7 @@ def test_radii_per_step_cover_each_tau_with_masks_and_ties() -> None:
 
 @pytest.mark.parametrize(("aggregation", "gamma"), [("mean", 0.05), ("max", 0.01)])
 def test_aci_long_run_miscoverage_bound_under_shift(aggregation: str, gamma: float) -> None:
-    """Gibbs & Candès (2021), Prop. 4.1: |mean_t g_t - alpha| <= (max(d1, 1 - d1) + gamma)/(gamma T).
+    """Gibbs & Candès (2021), Prop. 4.1: |mean g - alpha| <= (max(d1, 1 - d1) + gamma) / (gamma T).
 
     Deterministic for any score sequence (here with a distribution shift), for tau = 1 where the
     radius in use is the one computed at the previous step.
@@ -84,6 +84,8 @@ def test_aci_long_run_miscoverage_bound_under_shift(aggregation: str, gamma: flo
         state, radius_then = acp_step(state, [s], radius_then, gamma, alpha, aggregation)
     bound = (max(alpha, 1 - alpha) + gamma) / (gamma * steps)
     assert abs(g.mean() - alpha) <= bound + 1e-12, (g.mean(), bound)
-    assert abs(g[steps // 2 :].mean() - alpha) <= 2 * bound + 1e-12  # also after the shift
+    # after the shift, from an arbitrary delta in [-gamma, 1 + gamma]
+    half_bound = (1 + gamma) / (gamma * (steps - steps // 2))
+    assert abs(g[steps // 2 :].mean() - alpha) <= half_bound + 1e-12
     # the identity behind the bound: delta_T - delta_1 = gamma * sum(alpha - g)
     assert state.delta[0] - alpha == pytest.approx(gamma * (alpha - g).sum())

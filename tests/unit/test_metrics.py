@@ -97,12 +97,16 @@ def test_intrusions_use_future_positions_within_horizon() -> None:
 
 def test_intrusions_respect_episode_end_and_validity() -> None:
     robot, humans, valid = crossing_episode(n_frames=11)  # frames 0..10: only f = 9, 10 close
-    np.testing.assert_array_equal(np.flatnonzero(intrusion_steps(robot, humans, valid)), range(4, 10))
+    np.testing.assert_array_equal(
+        np.flatnonzero(intrusion_steps(robot, humans, valid)), range(4, 10)
+    )
     valid = valid.copy()
     valid[9, 0] = False  # the human is absent at frame 9: only frame 10 can be intruded
     humans = humans.copy()
     humans[9] = np.nan  # invalid positions are never read
-    np.testing.assert_array_equal(np.flatnonzero(intrusion_steps(robot, humans, valid)), range(5, 10))
+    np.testing.assert_array_equal(
+        np.flatnonzero(intrusion_steps(robot, humans, valid)), range(5, 10)
+    )
 
 
 def test_itr_counts_only_steps_before_goal_frame() -> None:

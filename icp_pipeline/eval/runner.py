@@ -1,0 +1,135 @@
+"""The closed-loop episode: a method drives the robot through a test crowd until termination.
+
+Frames 0..T_e; the method acts at frames 0..T_e−1; SPEC §1's termination is checked on each
+frame before the method acts. N humans, T_pred prediction steps.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from icp_pipeline.eval.metrics import episode_metrics
+from icp_pipeline.methods.base import Decision, EpisodeContext, Method, Observation
+from icp_pipeline.sim.crowd import CrowdConfig, CrowdState, from_scenarios, step, termination
+from icp_pipeline.sim.scenario import Scenario
+
+OUTCOMES = ("reach_goal", "collision", "timeout")
+
+
+class Recorder(Protocol):
+    """A sink for an episode as it runs (MCAP, rerun, ...). The core never writes files."""
+
+    def on_step(self, t: int, state: CrowdState, decision: Decision) -> None: ...
+
+    def on_end(self, result: EpisodeResult, metrics: dict) -> None: ...
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """A finished episode: outcome in OUTCOMES; robot (T_e+1, 2), humans (T_e+1, N, 2),
+    human_id (T_e+1, N) for frames 0..T_e; decisions[t] made at frame t (T_e of them);
+    robot_goal (2,); dt; wall_time s; skipped_goal_events of the test crowd."""
+
+    outcome: str
+    robot: np.ndarray
+    humans: np.ndarray
+    human_id: np.ndarray
+    decisions: list[Decision]
+    robot_goal: np.ndarray
+    dt: float
+    wall_time: float
+    skipped_goal_events: int
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "reach_goal"
+
+
+def run_episode(
+    scenario: Scenario,
+    method: Method,
+    crowd: CrowdConfig,
+    *,
+    method_crowd: CrowdConfig | None = None,
+    method_rng: np.random.Generator,
+    crowd_rng: np.random.Generator | None = None,
+    recorder: Recorder | None = None,
+) -> EpisodeResult:
+    """Run one test episode. ``crowd`` moves the test humans; ``method_crowd`` (default: the
+    same) is the method's internal simulator; ``method_rng`` its randomness; ``crowd_rng`` draws
+    the test crowd's goal dynamics when they are on."""
+    tic = time.perf_counter()
+    state = from_scenarios([scenario], crowd, crowd_rng)
+    n, max_frames = scenario.n_humans, crowd.max_steps + 1
+    robot = np.zeros((max_frames, 2))
+    humans = np.zeros((max_frames, n, 2))
+    human_id = np.zeros((max_frames, n), dtype=np.int64)
+    method.reset(EpisodeContext(scenario.robot_goal.copy(), n, method_crowd or crowd, method_rng))
+    decisions: list[Decision] = []
+    t = 0
+    while True:
+        robot[t], humans[t], human_id[t] = state.robot_pos[0], state.human_pos[0], state.human_id[0]
+        flags = termination(state, crowd)
+        if flags.done[0]:
+            break
+        decision = method.act(Observation(state, robot[: t + 1], humans[: t + 1], human_id[: t + 1]))
+        decisions.append(decision)
+        if recorder is not None:
+            recorder.on_step(t, state, decision)
+        state = step(state, decision.velocity[None], crowd)
+        t += 1
+    outcome = "timeout" if flags.timeout[0] else "collision" if flags.collision[0] else "reach_goal"
+    return EpisodeResult(
+        outcome=outcome,
+        robot=robot[: t + 1].copy(),
+        humans=humans[: t + 1].copy(),
+        human_id=human_id[: t + 1].copy(),
+        decisions=decisions,
+        robot_goal=scenario.robot_goal.copy(),
+        dt=crowd.time_step,
+        wall_time=time.perf_counter() - tic,
+        skipped_goal_events=int(state.skipped_goal_events[0]),
+    )
+
+
+def result_metrics(result: EpisodeResult) -> dict:
+    """SPEC §8 metrics of one episode plus its counters (a flat dict, one table row)."""
+    t_pred_frames = [t for t, d in enumerate(result.decisions) if d.radii is not None]
+    planning = {}
+    if t_pred_frames:
+        plan_t = np.asarray(t_pred_frames, dtype=np.int64)
+        t_pred = result.decisions[plan_t[0]].radii.shape[0]
+        last = result.human_id.shape[0] - 1
+        ahead = np.minimum(plan_t[:, None] + np.arange(t_pred + 1)[None, :], last)  # (P, T_pred+1)
+        same_person = np.all(result.human_id[ahead] == result.human_id[plan_t][:, None], axis=1)
+        planning = dict(
+            plan_t=plan_t,
+            predictions=np.stack([result.decisions[t].predictions for t in plan_t]),
+            radii=np.stack([result.decisions[t].radii for t in plan_t]),
+            pred_valid=same_person,
+        )
+    metrics = episode_metrics(result.robot, result.humans, np.ones(result.humans.shape[:2], bool),
+                              result.robot_goal, result.dt, **planning)  # fmt: skip
+    decisions = result.decisions
+    counters = {
+        "outcome": result.outcome,
+        "success": result.success,
+        "frames": int(result.robot.shape[0] - 1),
+        "planning_steps": int(sum(d.planned for d in decisions)),
+        "mpc_solves": int(sum(d.mpc_solves for d in decisions)),
+        "infeasible_solves": int(sum(d.infeasible_solves for d in decisions)),
+        "cache_uses": int(sum(d.cache_use for d in decisions)),
+        "cache_exhausted": int(sum(d.cache_exhausted for d in decisions)),
+        "undersized": int(sum(d.undersized for d in decisions)),
+        "skipped_goal_events": int(sum(d.skipped_goal_events for d in decisions))
+        + result.skipped_goal_events,
+        "wall_time": result.wall_time,
+        "plan_time_mean": float(np.mean([sum(d.timings.values()) for d in decisions if d.planned]))
+        if any(d.planned for d in decisions)
+        else float("nan"),
+    }
+    return {**counters, **metrics}

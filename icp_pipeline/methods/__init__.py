@@ -1,0 +1,11 @@
+"""Navigation methods (SPEC §4–7): nominal MPC, ICP, OffCP, ACP-A/W and the ORCA robot."""
+
+from icp_pipeline.methods.acp import Acp
+from icp_pipeline.methods.base import Decision, EpisodeContext, Method, Observation
+from icp_pipeline.methods.icp import Icp
+from icp_pipeline.methods.nominal import NominalMpc
+from icp_pipeline.methods.offcp import OffCp
+from icp_pipeline.methods.orca import OrcaRobot
+
+__all__ = ["Acp", "Decision", "EpisodeContext", "Icp", "Method", "NominalMpc", "Observation",
+           "OffCp", "OrcaRobot"]  # fmt: skip

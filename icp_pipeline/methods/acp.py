@@ -1,0 +1,62 @@
+"""Adaptive conformal prediction (SPEC §6; Dixit et al. 2023): per-τ adaptive conformal
+inference on the errors of the real predictions, aggregated over humans by mean (ACP-A) or max
+(ACP-W). The update runs every frame; the MPC replans per the execution scheme."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from icp_pipeline.conformal.adaptive import AGGREGATIONS, AciState, acp_step
+from icp_pipeline.methods.base import Decision, EpisodeContext, Observation
+from icp_pipeline.methods.mpc import MpcMethod
+from icp_pipeline.plan.plan import Planner
+from icp_pipeline.predict.base import Predictor
+
+
+class Acp(MpcMethod):
+    """aggregation "mean" (ACP-A, γ = 0.05) or "max" (ACP-W, γ = 0.01); window in frames."""
+
+    def __init__(self, predictor: Predictor, planner: Planner, es: str, dt: float, *,
+                 aggregation: str = "mean", gamma: float = 0.05, alpha: float = 0.05,
+                 window: int = 30) -> None:  # fmt: skip
+        super().__init__(predictor, planner, es, dt)
+        if aggregation not in AGGREGATIONS:
+            raise ValueError(f"aggregation: {aggregation!r} is not one of {AGGREGATIONS}")
+        if not gamma > 0:
+            raise ValueError(f"gamma: must be > 0, got {gamma}")
+        if not 0.0 < alpha < 1.0:
+            raise ValueError(f"alpha: must lie in (0, 1), got {alpha}")
+        if int(window) != window or window < 1:
+            raise ValueError(f"window: must be an integer >= 1, got {window}")
+        self.name = "acp_a" if aggregation == "mean" else "acp_w"
+        self.aggregation, self.gamma, self.alpha, self.window = aggregation, gamma, alpha, window
+
+    def reset(self, context: EpisodeContext) -> None:
+        super().reset(context)
+        self.state: AciState | None = None
+        # per past frame: predictions (N, T_pred, 2), human ids (N,), radii (T_pred,)
+        self.past: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def observe(self, observation: Observation, decision: Decision) -> None:
+        """Score the τ-step predictions made at t − τ against frame t, update δ and the radii."""
+        predictions = self.predict(observation, decision)
+        t, t_pred = observation.t, predictions.shape[1]
+        if self.state is None:
+            self.state = AciState.initial(self.alpha, t_pred)
+        now, ids = observation.humans[t], observation.human_id[t]
+        scores, radii_then = [], np.full(t_pred, np.nan)
+        for tau in range(1, t_pred + 1):
+            if t - tau < 0:
+                scores.append(np.empty(0))
+                continue
+            made, made_ids, made_radii = self.past[t - tau]
+            same = made_ids == ids  # a human whose id changed is a different person
+            scores.append(np.linalg.norm(made[same, tau - 1] - now[same], axis=-1))
+            radii_then[tau - 1] = made_radii[tau - 1]
+        self.state, radii = acp_step(self.state, scores, radii_then, self.gamma, self.alpha,
+                                     self.aggregation, self.window)  # fmt: skip
+        self.past.append((predictions, ids.copy(), radii))
+        decision.radii, decision.calibration_n = radii, self.state.n
+
+    def plan(self, observation: Observation, decision: Decision) -> None:
+        self.commit(self.solve(observation, decision, decision.predictions, decision.radii))

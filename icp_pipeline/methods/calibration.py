@@ -1,0 +1,128 @@
+"""ICP's calibration simulator and scores (SPEC §4), also used by OffCP (SPEC §5).
+
+From the real state at frame t, CS copies of the crowd are simulated with the robot following a
+plan; each copy's humans get random goal shifts, the only randomness between copies (ORCA is
+deterministic). Windows of the simulated frames go through the predictor in one call, and the
+prediction errors become conformal radii per prediction step τ.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from icp_pipeline.conformal.quantile import UNDERSIZED_RULES, radii_per_step
+from icp_pipeline.predict.base import Predictor
+from icp_pipeline.predict.history import windows
+from icp_pipeline.sim.crowd import CrowdConfig, CrowdState, initial_state, rollout
+
+HUMAN_GOAL_MODES = ("true", "inferred")
+
+
+
+@dataclass(frozen=True)
+class CalibrationResult:
+    """radii (T_pred,), n (T_pred,) scores per τ, undersized: τ whose rank exceeded n,
+    skipped_goal_events: goal shifts with no clear candidate; timings in seconds per stage.
+    ``radii`` is None when the simulation produced no calibration window."""
+
+    radii: np.ndarray | None
+    n: np.ndarray
+    undersized: int
+    skipped_goal_events: int
+    timings: dict[str, float]
+
+
+def inferred_goals(humans: np.ndarray, human_id: np.ndarray, horizon: float, dt: float,
+                   v_pref_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Goals and speeds guessed from recent motion, without privileged information.
+
+    humans (T, N, 2), human_id (T, N) frames 0..t. Each human's velocity over its last (up to) 4
+    steps with an unchanged id is extrapolated ``horizon`` seconds; its speed, clipped to
+    ``v_pref_range``, stands in for v_pref. Returns goals (N, 2), v_pref (N,).
+    """
+    lag = min(4, humans.shape[0] - 1)
+    if lag == 0:
+        return humans[-1].copy(), np.full(humans.shape[1], v_pref_range[0])
+    same = np.all(human_id[-lag - 1 :] == human_id[-1], axis=0)
+    velocity = (humans[-1] - humans[-lag - 1]) / (lag * dt)
+    velocity[~same] = 0.0
+    speed = np.clip(np.linalg.norm(velocity, axis=1), *v_pref_range)
+    return humans[-1] + velocity * horizon, speed
+
+
+def calibration_state(
+    real: CrowdState, cs: int, config: CrowdConfig, rng: np.random.Generator,
+    goals: np.ndarray | None = None, v_pref: np.ndarray | None = None,
+) -> CrowdState:  # fmt: skip
+    """CS copies of the real state (a batch of one) with fresh goal shifts drawn from ``rng``.
+
+    goals (N, 2) and v_pref (N,) replace the true ones when given (``human_goals: inferred``).
+    """
+    goals = real.human_goal[0] if goals is None else goals
+    v_pref = real.v_pref[0] if v_pref is None else v_pref
+
+    def tile(a: np.ndarray) -> np.ndarray:
+        return np.repeat(np.asarray(a)[None], cs, axis=0)
+
+    return initial_state(
+        tile(real.robot_pos[0]), tile(real.robot_goal[0]), tile(real.human_pos[0]), tile(goals),
+        tile(v_pref), config, rng, robot_vel=tile(real.robot_vel[0]),
+        human_vel=tile(real.human_vel[0]), human_id=tile(real.human_id[0]), step=real.step,
+    )  # fmt: skip
+
+
+def calibration_config(crowd: CrowdConfig, robot_visible: bool) -> CrowdConfig:
+    """The crowd model of the calibration simulator: goal shifts on, no end-goal changes."""
+    return replace(crowd, goal_shifts=True, end_goal_changes=False, robot_visible=robot_visible)
+
+
+def check_conformal_args(alpha: float, undersized: str, cs: int | None = None) -> None:
+    """ValueError naming the key when alpha, undersized or cs is out of range."""
+    if not 0.0 < alpha < 1.0:
+        raise ValueError(f"alpha: must lie in (0, 1), got {alpha}")
+    if undersized not in UNDERSIZED_RULES:
+        raise ValueError(f"undersized: {undersized!r} is not one of {UNDERSIZED_RULES}")
+    if cs is not None and (int(cs) != cs or cs < 1):
+        raise ValueError(f"cs: must be an integer >= 1, got {cs}")
+
+
+def calibrate(
+    real: CrowdState,
+    plan_positions: np.ndarray,
+    predictor: Predictor,
+    config: CrowdConfig,
+    *,
+    cs: int,
+    rng: np.random.Generator,
+    alpha: float,
+    undersized: str,
+    goals: np.ndarray | None = None,
+    v_pref: np.ndarray | None = None,
+    stride: int = 3,
+) -> CalibrationResult:
+    """Simulate CS copies of ``real`` along plan_positions (H+1, 2) and turn the predictor's
+    errors on the simulated windows into radii per τ (scores pooled over copies, windows, humans).
+    """
+    timings = {}
+    tic = time.perf_counter()
+    start = calibration_state(real, cs, config, rng, goals, v_pref)
+    sim = rollout(start, plan_positions, config)
+    timings["simulate"] = time.perf_counter() - tic
+    history, valid, target, target_valid = windows(sim.robot, sim.humans, sim.human_id,
+                                                   sim.n_frames, stride=stride)[:4]  # fmt: skip
+    skipped = int(sim.skipped_goal_events.sum())
+    t_pred = target.shape[2]
+    if history.shape[0] == 0 or not target_valid.any(axis=(0, 1)).all():
+        return CalibrationResult(None, np.zeros(t_pred, dtype=np.int64), 0, skipped, timings)
+    tic = time.perf_counter()
+    predicted = predictor.predict(history, valid)
+    timings["predict_calibration"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    scores = np.linalg.norm(predicted - target, axis=-1)  # (W, N, T_pred)
+    result = radii_per_step(scores.reshape(-1, t_pred), target_valid.reshape(-1, t_pred), alpha,
+                            undersized)  # fmt: skip
+    timings["quantile"] = time.perf_counter() - tic
+    return CalibrationResult(result.radii, result.n, result.n_undersized, skipped, timings)

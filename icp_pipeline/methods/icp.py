@@ -1,0 +1,61 @@
+"""Interaction-aware conformal prediction (SPEC §4): plan, simulate the crowd reacting to the
+plan, calibrate, re-plan — NI times per planning frame."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from icp_pipeline.methods.base import Decision, Observation
+from icp_pipeline.methods.calibration import (
+    HUMAN_GOAL_MODES,
+    calibrate,
+    calibration_config,
+    check_conformal_args,
+    inferred_goals,
+)
+from icp_pipeline.methods.mpc import MpcMethod, record_calibration
+from icp_pipeline.plan.plan import Planner
+from icp_pipeline.predict.base import Predictor
+
+
+class Icp(MpcMethod):
+    """ni: iterations (0 = nominal MPC); cs: calibration episodes per iteration; alpha per τ;
+    undersized: "max" | "inf" when the conformal rank exceeds n; human_goals: "true" (the
+    calibration simulator knows the humans' goals and v_pref) | "inferred" (from their motion)."""
+
+    name = "icp"
+
+    def __init__(self, predictor: Predictor, planner: Planner, es: str, dt: float, *, ni: int = 3,
+                 cs: int = 8, alpha: float = 0.05, undersized: str = "max",
+                 human_goals: str = "true", v_pref_range: tuple[float, float] = (0.5, 1.5)) -> None:  # fmt: skip
+        super().__init__(predictor, planner, es, dt)
+        check_conformal_args(alpha, undersized, cs)
+        if int(ni) != ni or ni < 0:
+            raise ValueError(f"ni: must be an integer >= 0, got {ni}")
+        if human_goals not in HUMAN_GOAL_MODES:
+            raise ValueError(f"human_goals: {human_goals!r} is not one of {HUMAN_GOAL_MODES}")
+        self.ni, self.cs, self.alpha = int(ni), int(cs), float(alpha)
+        self.undersized, self.human_goals, self.v_pref_range = undersized, human_goals, v_pref_range
+
+    def plan(self, observation: Observation, decision: Decision) -> None:
+        predictions = self.predict(observation, decision)
+        # Decision.radii stays None until a calibration computes radii (CR counts only those).
+        plan = self.solve(observation, decision, predictions, np.zeros(predictions.shape[1]))
+        if plan is None:
+            return
+        config = calibration_config(self.context.crowd, robot_visible=True)
+        goals = v_pref = None
+        if self.human_goals == "inferred":
+            goals, v_pref = inferred_goals(observation.humans, observation.human_id,
+                                           plan.horizon * self.dt, self.dt, self.v_pref_range)  # fmt: skip
+        for _ in range(self.ni):
+            result = calibrate(observation.state, plan.positions, self.predictor, config,
+                               cs=self.cs, rng=self.context.rng, alpha=self.alpha,
+                               undersized=self.undersized, goals=goals, v_pref=v_pref)  # fmt: skip
+            record_calibration(decision, result)
+            if result.radii is None:
+                break  # no calibration window: keep the current plan and radii
+            plan = self.solve(observation, decision, predictions, result.radii, previous=plan)
+            if plan is None:
+                return
+        self.commit(plan)

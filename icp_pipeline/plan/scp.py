@@ -1,0 +1,122 @@
+"""The sequential convex programming loop shared by the OSQP planner and the cvxpy reference.
+
+Shapes: N humans, C constrained plan steps, H plan steps.
+
+Each iteration linearises the collision discs at the current iterate (tangent half-planes, see
+``problem.linearise``) and solves the resulting convex QP. Because the half-planes are
+conservative and every iterate after the first is feasible for the next QP, the cost decreases
+monotonically and every accepted iterate satisfies the true constraints up to solver tolerance.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Protocol
+
+import numpy as np
+
+from icp_pipeline.plan.config import MpcConfig
+from icp_pipeline.plan.plan import Plan
+from icp_pipeline.plan.problem import (
+    Problem,
+    escape_guess,
+    infeasible_plan,
+    linearise,
+    max_violation,
+    objective,
+    rollout,
+    straight_line_guess,
+)
+
+__all__ = ["ConvexSubproblem", "run_scp"]
+
+
+class ConvexSubproblem(Protocol):
+    """One QP backend, already bound to a ``Problem`` (start, goal, previous plan)."""
+
+    def solve(
+        self, normals: np.ndarray, lower: np.ndarray, warm_start: np.ndarray | None
+    ) -> np.ndarray | None:
+        """Solve the QP with collision rows ``normals . p_tau >= lower``.
+
+        Parameters
+        ----------
+        normals : ndarray, shape (N, C, 2)
+        lower : ndarray, shape (N, C)
+        warm_start : ndarray, shape (H+1, 2), or None
+            Positions to start the solver from, resetting its internal state; None continues
+            from the solver's previous QP of this SCP run.
+
+        Returns
+        -------
+        ndarray, shape (H+1, 2), or None
+            The QP's positions, or None when the QP is infeasible or the solver failed.
+        """
+        ...
+
+
+def run_scp(qp: ConvexSubproblem, problem: Problem, config: MpcConfig, started: float) -> Plan:
+    """Run SCP to convergence and return the checked plan.
+
+    The first linearisation point is the previous plan when given, else the straight line to
+    the goal. If that first QP is infeasible (a line through the crowd, or a previous plan
+    threading a gap too narrow for larger radii), SCP restarts once from the stationary plan.
+
+    Parameters
+    ----------
+    qp : ConvexSubproblem
+        Bound to ``problem``.
+    problem : Problem
+    config : MpcConfig
+    started : float
+        ``time.perf_counter()`` at the start of the solve call, for ``Plan.solve_time``.
+    """
+    if problem.unbounded:
+        return infeasible_plan(problem, config, 0, time.perf_counter() - started)
+    iterations = 0
+    for attempt in range(2):
+        if attempt == 0:
+            guess = problem.previous
+            if guess is None:
+                guess = straight_line_guess(problem, config)
+        else:
+            guess = escape_guess(problem, config)
+        current, accepted, converged = guess, 0, False
+        while iterations < config.scp_max_iter:
+            normals, lower = linearise(current, problem, config.collision_margin)
+            solution = qp.solve(normals, lower, current if accepted == 0 else None)
+            iterations += 1
+            if solution is None:
+                break
+            accepted += 1
+            moved = float(np.max(np.abs(solution - current)))
+            current = solution
+            # Without humans the QP is the whole problem: one solve is exact.
+            if moved < config.scp_tol or problem.n_humans == 0:
+                converged = True
+                break
+        if accepted:
+            return _checked(current, converged, iterations, problem, config, started)
+    return infeasible_plan(problem, config, iterations, time.perf_counter() - started)
+
+
+def _checked(
+    positions: np.ndarray,
+    converged: bool,
+    iterations: int,
+    problem: Problem,
+    config: MpcConfig,
+    started: float,
+) -> Plan:
+    """Roll the iterate out exactly and accept it only if the true constraints hold."""
+    positions, velocities = rollout(positions, config)
+    if max_violation(positions, velocities, problem, config) > config.feasibility_tol:
+        return infeasible_plan(problem, config, iterations, time.perf_counter() - started)
+    return Plan(
+        status="solved" if converged else "max_iter",
+        positions=positions,
+        velocities=velocities,
+        cost=objective(positions, velocities, problem, config),
+        iterations=iterations,
+        solve_time=time.perf_counter() - started,
+    )

@@ -1,0 +1,1 @@
+"""The shipped transformer checkpoint (transformer.pt) and its card (transformer.json)."""

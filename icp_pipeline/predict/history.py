@@ -1,0 +1,153 @@
+"""Predictor input from recorded frames (SPEC §2, §4): observation histories and windows.
+
+A human is observed at a frame when the frame was recorded and the human has the same identity
+there as at the last observed frame t: ``human_id`` changes on an end-goal change, and the human
+counts as a new person from then on, so frames before the change are invalid. The robot is
+observed at every recorded frame. Frames before the start of the record are padded at the front
+(with the earliest frame in the window) and marked invalid.
+
+Window rule (ICP calibration): a window starting at frame ``tt`` observes frames tt..tt+T_obs-1
+and targets frames tt+T_obs..tt+T_obs+T_pred-1. A target step is valid when the human's id there
+equals its id at the last observed frame (no end-goal change in between), so a human whose
+identity changes inside the target keeps its valid prefix; an id change inside the observed part
+only invalidates the history before the change.
+
+Shapes: ``B`` episodes, ``T`` frames, ``N`` humans, ``W`` windows, ``T_obs`` = ``T_pred`` = 5.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from icp_pipeline.predict.base import T_OBS, T_PRED
+
+
+class Windows(NamedTuple):
+    """W prediction windows (a tuple: history, valid, target, target_valid, episode_index).
+
+    history (W, 1+N, T_obs, 2) float64, agent 0 the robot; valid (W, 1+N, T_obs) bool;
+    target (W, N, T_pred, 2) float64 true human positions; target_valid (W, N, T_pred) bool;
+    episode_index (W,) int64 episode of each window; start (W,) int64 first observed frame
+    (negative when the window is padded at the front).
+    """
+
+    history: np.ndarray
+    valid: np.ndarray
+    target: np.ndarray
+    target_valid: np.ndarray
+    episode_index: np.ndarray
+    start: np.ndarray
+
+
+def _same_identity(human_id: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """(..., K, N) bool: frame k has no id change between it and frame ``ref`` (..., N) index.
+
+    human_id: (..., K, N) ids over K consecutive frames; ref: (...,) index into K.
+    """
+    changes = np.zeros(human_id.shape, dtype=np.int64)
+    changes[..., 1:, :] = np.cumsum(human_id[..., 1:, :] != human_id[..., :-1, :], axis=-2)
+    at_ref = np.take_along_axis(changes, ref[..., None, None], axis=-2)
+    return changes == at_ref
+
+
+def history_from_frames(
+    positions: np.ndarray, human_id: np.ndarray, frame_valid: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The predictor input at the last recorded frame t of one episode.
+
+    positions: (T, 1+N, 2) robot (agent 0) and humans per frame; human_id: (T, N) int;
+    frame_valid: (T,) bool recorded frames, a prefix such as ``Rollout.frame_valid`` (default all);
+    t = the last recorded frame.
+    Returns history (1+N, T_obs, 2) float64 (frames t-T_obs+1..t, padded at the front) and
+    valid (1+N, T_obs) bool.
+    """
+    pos = np.asarray(positions, dtype=np.float64)
+    ids = np.asarray(human_id)
+    if pos.ndim != 3 or pos.shape[0] < 1 or pos.shape[2] != 2:
+        raise ValueError(f"positions: expected shape (T, 1+N, 2), got {pos.shape}")
+    if ids.shape != (pos.shape[0], pos.shape[1] - 1):
+        raise ValueError(f"human_id: expected shape {(pos.shape[0], pos.shape[1] - 1)}, got {ids.shape}")
+    fv = np.ones(pos.shape[0], dtype=bool) if frame_valid is None else np.asarray(frame_valid)
+    if fv.shape != (pos.shape[0],) or fv.dtype != np.bool_:
+        raise ValueError(f"frame_valid: expected bool of shape ({pos.shape[0]},), got {fv.shape} {fv.dtype}")
+    t = int(fv.sum()) - 1
+    if t < 0 or not np.all(fv[: t + 1]):
+        raise ValueError("frame_valid: must mark a non-empty prefix of the frames")
+    frames = np.arange(t - T_OBS + 1, t + 1)
+    inside = frames >= 0
+    idx = np.maximum(frames, 0)  # padded frames repeat frame 0
+    history = pos[idx].transpose(1, 0, 2).copy()
+    same = _same_identity(ids[idx], np.array(T_OBS - 1))
+    valid = np.empty(history.shape[:2], dtype=bool)
+    valid[0] = inside
+    valid[1:] = (same & inside[:, None]).T
+    return history, valid
+
+
+def windows(
+    robot: np.ndarray,
+    humans: np.ndarray,
+    human_id: np.ndarray,
+    n_frames: np.ndarray,
+    stride: int = 3,
+    min_history: int = T_OBS,
+) -> Windows:
+    """All windows of B recorded episodes, built at once.
+
+    robot: (B, T, 2); humans: (B, T, N, 2); human_id: (B, T, N) int; n_frames: (B,) recorded
+    frames per episode (later frames are ignored). Windows start at tt = -(T_obs - min_history)
+    + k·stride, k = 0, 1, ..., and need frames up to tt+T_obs+T_pred-1 inside n_frames; with
+    ``min_history`` < T_obs the first windows are padded at the front (early in an episode, with
+    at least ``min_history`` observed frames). The default T_obs gives ICP's windows (SPEC §4:
+    14 windows of a 50-frame episode at stride 3).
+    Returns ``Windows`` with W windows ordered by episode, then start frame.
+    """
+    robot = np.asarray(robot, dtype=np.float64)
+    humans = np.asarray(humans, dtype=np.float64)
+    ids = np.asarray(human_id)
+    n_frames = np.asarray(n_frames)
+    if robot.ndim != 3 or robot.shape[2] != 2:
+        raise ValueError(f"robot: expected shape (B, T, 2), got {robot.shape}")
+    bsz, t_all = robot.shape[:2]
+    if humans.ndim != 4 or humans.shape[:2] != (bsz, t_all) or humans.shape[3] != 2:
+        raise ValueError(f"humans: expected shape ({bsz}, {t_all}, N, 2), got {humans.shape}")
+    if ids.shape != humans.shape[:3]:
+        raise ValueError(f"human_id: expected shape {humans.shape[:3]}, got {ids.shape}")
+    if n_frames.shape != (bsz,) or np.any(n_frames < 0) or np.any(n_frames > t_all):
+        raise ValueError(f"n_frames: expected ({bsz},) values in [0, {t_all}], got {n_frames}")
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride: must be a positive integer, got {stride}")
+    if int(min_history) != min_history or not 1 <= min_history <= T_OBS:
+        raise ValueError(f"min_history: must be an integer in [1, {T_OBS}], got {min_history}")
+    span = T_OBS + T_PRED
+    first = -(T_OBS - min_history)
+    starts = np.arange(first, t_all - span + 1, stride)
+    ok = starts[None, :] + span <= n_frames[:, None]  # (B, S)
+    episode_index, start_index = np.nonzero(ok)
+    tt = starts[start_index]
+    offsets = np.arange(span)
+    frames = tt[:, None] + offsets[None, :]  # (W, span)
+    inside = frames >= 0
+    idx = np.maximum(frames, 0)  # padded frames repeat frame 0
+    ep = episode_index[:, None]
+    rob = robot[ep, idx]  # (W, span, 2)
+    hum = humans[ep, idx]  # (W, span, N, 2)
+    hid = ids[ep, idx]  # (W, span, N)
+    same = _same_identity(hid, np.full(len(tt), T_OBS - 1))  # (W, span, N)
+    n = humans.shape[2]
+    history = np.concatenate([rob[:, None, :T_OBS], hum[:, :T_OBS].transpose(0, 2, 1, 3)], axis=1)
+    valid = np.empty((len(tt), 1 + n, T_OBS), dtype=bool)
+    valid[:, 0] = inside[:, :T_OBS]
+    valid[:, 1:] = (same[:, :T_OBS] & inside[:, :T_OBS, None]).transpose(0, 2, 1)
+    target = hum[:, T_OBS:].transpose(0, 2, 1, 3).copy()
+    target_valid = same[:, T_OBS:].transpose(0, 2, 1).copy()
+    return Windows(
+        history=history,
+        valid=valid,
+        target=target,
+        target_valid=target_valid,
+        episode_index=episode_index.astype(np.int64),
+        start=tt.astype(np.int64),
+    )

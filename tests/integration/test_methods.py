@@ -1,0 +1,158 @@
+"""Closed-loop behaviour of the navigation methods on short episodes."""
+
+import numpy as np
+import pytest
+
+from icp_pipeline.conformal.quantile import radii_per_step
+from icp_pipeline.eval.runner import result_metrics, run_episode
+from icp_pipeline.methods import Acp, Icp, NominalMpc, OffCp, OrcaRobot
+from icp_pipeline.methods.calibration import calibrate, calibration_config, calibration_state
+from icp_pipeline.plan import MpcConfig, ScpOsqpPlanner
+from icp_pipeline.plan.plan import Plan
+from icp_pipeline.predict.cv import ConstantVelocity
+from icp_pipeline.predict.history import windows
+from icp_pipeline.sim import CrowdConfig, case_rng, circle_crossing, from_scenarios, rollout, step
+
+DT = 0.25
+CROWD = CrowdConfig()
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return ScpOsqpPlanner(MpcConfig())
+
+
+def run(method, case=0, humans=6):
+    scenario = circle_crossing(humans, case_rng(11, case))
+    return run_episode(scenario, method, CROWD, method_rng=np.random.default_rng(case))
+
+
+def test_icp_with_zero_iterations_is_nominal_mpc(planner):
+    icp = run(Icp(ConstantVelocity(), planner, "pse", DT, ni=0))
+    nominal = run(NominalMpc(ConstantVelocity(), planner, "pse", DT))
+    np.testing.assert_array_equal(icp.robot, nominal.robot)
+    assert icp.outcome == nominal.outcome
+
+
+def test_pse_executes_five_plan_steps_between_plans(planner):
+    result = run(NominalMpc(ConstantVelocity(), planner, "pse", DT))
+    planned = [t for t, d in enumerate(result.decisions) if d.planned]
+    assert planned == list(range(0, len(result.decisions), 5))
+    first = result.decisions[0].plan  # the plan made at frame 0
+    # frames 1..5 are the plan's next points (the robot executes the plan exactly)
+    np.testing.assert_allclose(result.robot[1:6], first[1:6], atol=1e-12)
+    sse = run(NominalMpc(ConstantVelocity(), planner, "sse", DT))
+    assert all(d.planned for d in sse.decisions)
+
+
+def test_batched_calibration_equals_episodes_one_by_one(planner):
+    config = calibration_config(CROWD, robot_visible=True)
+    scenario = circle_crossing(8, case_rng(4, 0))
+    real = from_scenarios([scenario], CROWD)
+    for _ in range(6):  # a few frames in, so that humans move
+        real = step(real, [[0.5, 0.5]], CROWD)
+    path = np.linspace(real.robot_pos[0], scenario.robot_goal, 50)
+    predictor = ConstantVelocity()
+    batched = calibrate(real, path, predictor, config, cs=5, rng=np.random.default_rng(3),
+                        alpha=0.1, undersized="max")  # fmt: skip
+    rng = np.random.default_rng(3)
+    scores, valid = [], []
+    for _ in range(5):
+        sim = rollout(calibration_state(real, 1, config, rng), path, config)
+        w = windows(sim.robot, sim.humans, sim.human_id, sim.n_frames, stride=3)
+        scores.append(np.linalg.norm(predictor.predict(w.history, w.valid) - w.target, axis=-1))
+        valid.append(w.target_valid)
+    one_by_one = radii_per_step(np.concatenate(scores).reshape(-1, 5),
+                                np.concatenate(valid).reshape(-1, 5), 0.1, "max")  # fmt: skip
+    np.testing.assert_array_equal(batched.radii, one_by_one.radii)
+    np.testing.assert_array_equal(batched.n, one_by_one.n)
+    assert batched.n[0] == 5 * 14 * 8  # 5 episodes x 14 windows x 8 humans, all valid
+
+
+class FirstSolveOnly:
+    """A planner that solves once (a straight 3-point plan) and is infeasible afterwards."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def solve(self, start, goal, predictions, radii, previous=None):
+        self.calls += 1
+        if self.calls > 1:
+            return Plan("infeasible", np.repeat(start[None], 50, 0), np.zeros((49, 2)), np.inf, 1, 0.0)
+        positions = start + np.arange(50)[:, None] * np.array([0.0, 0.0])
+        positions[1:4] += np.array([[0.1, 0.0], [0.2, 0.0], [0.3, 0.0]])
+        positions[4:] = positions[3]
+        return Plan("solved", positions, np.diff(positions, axis=0) / DT, 0.0, 1, 0.0)
+
+
+def test_cache_fallback_then_exhausted_cache_stands_still():
+    planner = FirstSolveOnly()
+    method = NominalMpc(ConstantVelocity(), planner, "sse", DT)
+    scenario = circle_crossing(3, case_rng(0, 0))
+    state = from_scenarios([scenario], CROWD)
+    from icp_pipeline.methods.base import EpisodeContext, Observation
+
+    method.reset(EpisodeContext(scenario.robot_goal, 3, CROWD, np.random.default_rng(0)))
+    frames = [state]
+    velocities, decisions = [], []
+    for t in range(52):
+        robot = np.stack([s.robot_pos[0] for s in frames])
+        humans = np.stack([s.human_pos[0] for s in frames])
+        ids = np.stack([s.human_id[0] for s in frames])
+        decision = method.act(Observation(frames[-1], robot, humans, ids))
+        decisions.append(decision)
+        velocities.append(decision.velocity)
+        frames.append(step(frames[-1], decision.velocity[None], CROWD))
+    np.testing.assert_allclose(velocities[0], [0.4, 0.0])
+    assert decisions[1].cache_use and decisions[1].infeasible_solves == 1
+    np.testing.assert_allclose(velocities[1], [0.4, 0.0])  # the cached plan's next step
+    np.testing.assert_allclose(velocities[3], [0.0, 0.0])  # the plan stands still after 3 steps
+    assert not any(d.cache_exhausted for d in decisions[:49])
+    assert all(d.cache_exhausted for d in decisions[49:])  # 49 cached steps, then nothing left
+    assert all(np.all(v == 0) for v in velocities[49:])
+
+
+@pytest.mark.parametrize("es", ["pse", "sse"])
+def test_every_method_finishes_an_episode_with_metrics(planner, es):
+    methods = [
+        Icp(ConstantVelocity(), planner, es, DT, ni=1, cs=2),
+        OffCp(ConstantVelocity(), planner, es, DT, cs=2),
+        Acp(ConstantVelocity(), planner, es, DT, aggregation="mean", gamma=0.05),
+        Acp(ConstantVelocity(), planner, es, DT, aggregation="max", gamma=0.01),
+        NominalMpc(ConstantVelocity(), planner, es, DT),
+        OrcaRobot(),
+    ]
+    for method in methods:
+        result = run(method, case=1, humans=5)
+        row = result_metrics(result)
+        assert row["outcome"] in ("reach_goal", "collision", "timeout")
+        assert row["frames"] == len(result.decisions)
+        if row["success"]:
+            assert row["nt"] == pytest.approx(result.robot.shape[0] * DT - DT)
+        if method.name in ("icp", "offcp", "acp_a", "acp_w"):
+            assert 0.0 <= row["cr"] <= 1.0
+        if method.name == "orca":
+            assert np.isnan(row["cr"])
+
+
+def test_offcp_radii_stay_fixed_and_acp_updates_every_frame(planner):
+    offcp = run(OffCp(ConstantVelocity(), planner, "sse", DT, cs=2))
+    radii = [d.radii for d in offcp.decisions]
+    assert all(np.array_equal(r, radii[0]) for r in radii)
+    acp = run(Acp(ConstantVelocity(), planner, "pse", DT))
+    assert all(d.radii is not None for d in acp.decisions)
+    assert len({tuple(np.round(d.radii, 9)) for d in acp.decisions}) > 5
+
+
+@pytest.mark.parametrize(
+    ("make", "key"),
+    [(lambda p: Icp(ConstantVelocity(), p, "pse", DT, ni=-1), "ni"),
+     (lambda p: Icp(ConstantVelocity(), p, "pse", DT, cs=0), "cs"),
+     (lambda p: Icp(ConstantVelocity(), p, "pse", DT, alpha=1.0), "alpha"),
+     (lambda p: Icp(ConstantVelocity(), p, "xse", DT), "es"),
+     (lambda p: Icp(ConstantVelocity(), p, "pse", DT, human_goals="psychic"), "human_goals"),
+     (lambda p: Acp(ConstantVelocity(), p, "pse", DT, aggregation="median"), "aggregation")],
+)  # fmt: skip
+def test_bad_method_settings_name_the_key(planner, make, key):
+    with pytest.raises(ValueError, match=key):
+        make(planner)
