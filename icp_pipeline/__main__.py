@@ -1,29 +1,39 @@
-"""`python -m icp_pipeline`: until the Hydra pipeline lands, a simulator demo.
+"""`python -m icp_pipeline [overrides] [-m sweeps]`: the Hydra entry of the experiment pipeline.
 
-Runs a few circle-crossing episodes in which the robot is an ORCA agent (SPEC §7) and prints a
-summary per episode.
+With no arguments: a small ICP experiment (10 humans, 10 cases, PSE) that prints its table.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import sys
+from pathlib import Path
 
-from icp_pipeline.sim import CrowdConfig, case_rng, circle_crossing, from_scenarios, step, termination
-from icp_pipeline.sim.orca_robot import orca_robot_velocity
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from icp_pipeline.instantiate import ConfigError
+from icp_pipeline.pipeline import format_table, run_job
+
+_SOURCE_CONF = Path(__file__).resolve().parents[1] / "conf"
+# A source checkout (or editable install) reads the top-level conf/; a wheel ships it inside.
+CONFIG_PATH = str(_SOURCE_CONF) if (_SOURCE_CONF / "config.yaml").is_file() else "pkg://icp_pipeline.conf"
 
 
-def main(episodes: int = 5, humans: int = 10, seed: int = 0) -> None:
-    config = CrowdConfig()
-    print(f"{'case':>4} {'outcome':>10} {'time s':>7} {'min dist m':>10}")
-    for case in range(episodes):
-        state = from_scenarios([circle_crossing(humans, case_rng(seed, case))], config)
-        min_dist = np.inf
-        while not (flags := termination(state, config)).done[0]:
-            gaps = np.linalg.norm(state.human_pos[0] - state.robot_pos[0], axis=1)
-            min_dist = min(min_dist, gaps.min())
-            state = step(state, orca_robot_velocity(state, config), config)
-        outcome = "timeout" if flags.timeout[0] else "collision" if flags.collision[0] else "reach_goal"
-        print(f"{case:>4} {outcome:>10} {state.step * config.time_step:>7.2f} {min_dist:>10.3f}")
+@hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
+def main(cfg: DictConfig) -> None:
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    job_dir = Path(HydraConfig.get().runtime.output_dir)
+    print(f"job folder: {job_dir}")
+    try:
+        cases = run_job(plain, job_dir, progress=(lambda xs: tqdm(xs, desc=plain["run_name"],
+                                                                   unit="case"))
+                        if plain["progress"] else None)  # fmt: skip
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    print(format_table(cases))
 
 
 if __name__ == "__main__":

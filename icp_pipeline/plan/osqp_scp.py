@@ -44,7 +44,7 @@ class ScpOsqpPlanner:
 
     One OSQP solver is set up per (number of humans, regularised or not) on first use and
     reused: later solves update q, l, u and the collision entries of A only. A solve is a pure
-    function of its arguments: the solver's warm start and step size are reset at every call.
+    function of its arguments: the solver's iterates and step size are reset at every call.
 
     Parameters
     ----------
@@ -122,9 +122,8 @@ class _OsqpSubproblem:
         first = sp.diags([-1.0, 1.0], [0, 1], shape=(horizon, horizon + 1)).tocsc()[:, 1:]
         velocity_rows = sp.kron(first, self._faces)
         self._n_velocity_rows = velocity_rows.shape[0]
-        # Collision rows i C + (tau - 1): n . p_tau. Placeholder unit normals: OSQP computes
-        # its scaling from them at setup, so they must not come from the first problem seen
-        # (results would then depend on call order).
+        # Collision rows i C + (tau - 1): n . p_tau, with placeholder normals (every solve
+        # overwrites them).
         pick_step = sp.kron(sp.eye(steps, horizon), np.full((1, 2), np.sqrt(0.5)))
         collision_rows = sp.kron(np.ones((n_humans, 1)), pick_step)
         constraints = sp.vstack([velocity_rows, collision_rows], format="csc")
@@ -133,7 +132,6 @@ class _OsqpSubproblem:
         slots = np.flatnonzero(constraints.indices >= self._n_velocity_rows)
         columns = np.repeat(np.arange(2 * horizon), np.diff(constraints.indptr))[slots]
         self._collision_slots = slots[np.lexsort((columns, constraints.indices[slots]))]
-        self._ax = constraints.data.copy()
 
         n_rows = constraints.shape[0]
         self._l = np.full(n_rows, -_INFINITY)
@@ -157,6 +155,10 @@ class _OsqpSubproblem:
             polishing=config.osqp_polishing,
             warm_starting=True,
             rho=_RHO,
+            # The rows are already unit-scaled. OSQP's Ruiz scaling cost ~25 % more ADMM
+            # iterations here, and it is recomputed at every matrix update, round-tripping the
+            # stored data through unscale / rescale: results then drift with call history.
+            scaling=0,
         )
 
     def bind(self, problem: Problem) -> None:
@@ -174,12 +176,15 @@ class _OsqpSubproblem:
         self, normals: np.ndarray, lower: np.ndarray, warm_start: np.ndarray | None
     ) -> np.ndarray | None:
         """See ``ConvexSubproblem.solve``; shapes (N, C, 2), (N, C), (H+1, 2) -> (H+1, 2)."""
-        self._ax[self._collision_slots] = normals.ravel()
         self._l[self._n_velocity_rows :] = lower.ravel()
+        if self._collision_slots.size:
+            # Only with entries to change: an empty partial update makes OSQP 1.1 read a
+            # full-length Ax from the empty buffer and crash.
+            self._solver.update(Ax=normals.ravel(), Ax_idx=self._collision_slots)
         if warm_start is None:
-            self._solver.update(l=self._l, Ax=self._ax)
+            self._solver.update(l=self._l)
         else:
-            self._solver.update(q=self._q, l=self._l, u=self._u, Ax=self._ax)
+            self._solver.update(q=self._q, l=self._l, u=self._u)
             self._solver.update_settings(rho=_RHO)
             self._solver.warm_start(x=warm_start[1:].ravel(), y=self._zero_duals)
         result = self._solver.solve(raise_error=False)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Protocol
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -68,6 +68,7 @@ class Plan:
         return self.velocities.shape[0]
 
 
+@runtime_checkable
 class Planner(Protocol):
     """An MPC solver for SPEC §3. N humans, T_pred prediction steps, H plan steps."""
 

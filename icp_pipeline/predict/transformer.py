@@ -3,9 +3,9 @@
 Per agent, an MLP encodes the observed motion relative to the agent's last valid position (the
 5 relative positions, their validity and the constant-velocity estimate); attention layers across
 the agents of a scene (robot included, as agent 0 with a learned type embedding) mix the
-encodings, with attention biases and values from relative-geometry features of each pair
-(relative position and velocity at t, distance, closing speed); agents with no valid frame are
-masked out as keys. A decoder predicts each human's T_pred displacements as offsets from its
+encodings, with attention biases from relative-geometry features of each pair (relative position
+and velocity at t, distance, closing speed, closest approach) and values that carry the others'
+relative positions and velocities; agents with no valid frame are masked out as keys. A decoder predicts each human's T_pred displacements as offsets from its
 constant-velocity extrapolation (``cv.extrapolation``). The model is translation invariant and
 computes in float32; the predictor interface is float64 numpy.
 
@@ -30,7 +30,8 @@ from icp_pipeline.predict.cv import extrapolation
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "transformer.pt"
 CHECKPOINT_FORMAT = "icp_pipeline.predict.transformer/1"
 _AGENT_IN = 3 * T_OBS + 2  # relative positions, validity, velocity
-_EDGE_IN = 6  # relative position, relative velocity, distance, closing speed
+_PAIR_IN = 8  # see pair_features
+_HORIZON = 5.0  # s, ORCA's time horizon, for the closest-approach feature
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class ModelConfig:
     """Hyper-parameters of ``InteractionTransformer``."""
 
     width: int = 64
-    edge_width: int = 32
+    edge_width: int = 16
     heads: int = 4
     layers: int = 2
     ffn_width: int = 96
@@ -98,33 +99,59 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+def pair_features(current: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+    """Relative geometry of every (query i, key j) pair at t.
+
+    current, velocity: (B, A, 2). Returns (B, A, A, 8): p_j - p_i (2), v_j - v_i (2), distance,
+    closing speed, speed of i toward j, and the distance at the closest approach within
+    ``_HORIZON`` s if both kept their velocities (the quantity ORCA reacts to).
+    """
+    dp = current[:, None, :, :] - current[:, :, None, :]
+    dv = velocity[:, None, :, :] - velocity[:, :, None, :]
+    dist = torch.linalg.vector_norm(dp, dim=-1, keepdim=True)
+    inv = 1.0 / (dist + 0.1)
+    dp_dv = (dp * dv).sum(-1, keepdim=True)
+    toward = (dp * velocity[:, :, None, :]).sum(-1, keepdim=True) * inv
+    t_min = (-dp_dv / ((dv * dv).sum(-1, keepdim=True) + 1e-3)).clamp(0.0, _HORIZON)
+    d_min = torch.linalg.vector_norm(dp + dv * t_min, dim=-1, keepdim=True)
+    return torch.cat([dp * 0.25, dv, dist * 0.25, -dp_dv * inv, toward, d_min], dim=-1)
+
+
 class InteractionLayer(nn.Module):
-    """Pre-norm attention across agents with pair-geometry biases and values, then an MLP."""
+    """Pre-norm attention across agents, then an MLP.
+
+    Attention logits get a per-head bias from the pair geometry; each head's value carries, beside
+    the learned vector, the key's position and velocity, so that the head returns the
+    attention-weighted relative position and velocity of the others.
+    """
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        d, h, e = config.width, config.heads, config.edge_width
+        d, h = config.width, config.heads
         self.heads = h
         self.norm1 = nn.LayerNorm(d)
         self.qkv = nn.Linear(d, 3 * d)
-        self.edge_bias = nn.Linear(e, h)
-        self.edge_value = nn.Linear(h * e, d)
-        self.out = nn.Linear(d, d)
+        self.out = nn.Linear(d + 4 * h, d)
         self.norm2 = nn.LayerNorm(d)
         self.ffn = _mlp([d, config.ffn_width, d])
 
-    def forward(self, x: torch.Tensor, edges: torch.Tensor, blocked: torch.Tensor) -> torch.Tensor:
-        """x (B, A, D), edges (B, A, A, E) for (query i, key j), blocked (B, 1, A, A) bool
-        masked keys -> (B, A, D)."""
+    def forward(self, x: torch.Tensor, bias: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
+        """x (B, A, D); bias (B, H, A, A) logit bias, -inf for masked keys; state (B, 1, A, 4)
+        scaled position and velocity -> (B, A, D)."""
         bsz, n_agents, d = x.shape
         h = self.heads
         q, k, v = self.qkv(self.norm1(x)).view(bsz, n_agents, 3, h, d // h).permute(2, 0, 3, 1, 4)
-        logits = q @ k.transpose(-1, -2) * (1.0 / math.sqrt(d // h))  # (B, H, A, A)
-        logits = logits + self.edge_bias(edges).permute(0, 3, 1, 2)
-        attn = torch.softmax(logits.masked_fill(blocked, -math.inf), dim=-1)
-        mixed = (attn @ v).transpose(1, 2).reshape(bsz, n_agents, d)
-        geometry = (attn.transpose(1, 2) @ edges).reshape(bsz, n_agents, -1)  # (B, A, H·E)
-        x = x + self.out(mixed) + self.edge_value(geometry)
+        logits = torch.baddbmm(
+            bias.reshape(-1, n_agents, n_agents),
+            q.reshape(-1, n_agents, d // h),
+            k.reshape(-1, n_agents, d // h).transpose(1, 2),
+            alpha=1.0 / math.sqrt(d // h),
+        ).view(bsz, h, n_agents, n_agents)
+        weights = torch.exp(logits - logits.amax(dim=-1, keepdim=True))
+        values = torch.cat([v, state.expand(bsz, h, n_agents, 4)], dim=-1)
+        mixed = (weights @ values) / weights.sum(dim=-1, keepdim=True)  # (B, H, A, D/H + 4)
+        mixed = torch.cat([mixed[..., : d // h], mixed[..., d // h :] - state], dim=-1)
+        x = x + self.out(mixed.transpose(1, 2).reshape(bsz, n_agents, d + 4 * h))
         return x + self.ffn(self.norm2(x))
 
 
@@ -137,7 +164,7 @@ class InteractionTransformer(nn.Module):
         d = config.width
         self.encoder = _mlp([_AGENT_IN, d, d])
         self.robot_embedding = nn.Parameter(torch.zeros(d))
-        self.edge_encoder = _mlp([_EDGE_IN, config.edge_width, config.edge_width])
+        self.pair_bias = _mlp([_PAIR_IN, config.edge_width, config.heads * config.layers])
         self.layers = nn.ModuleList(InteractionLayer(config) for _ in range(config.layers))
         self.norm = nn.LayerNorm(d)
         self.decoder = _mlp([2 * d, config.decoder_width, 2 * T_PRED])
@@ -159,18 +186,19 @@ class InteractionTransformer(nn.Module):
         """``ModelInput`` of B scenes with A = 1+N agents -> offsets (B, N, T_pred, 2)."""
         motion, current, velocity, present = inputs
         bsz, n_agents = present.shape
+        h = self.config.heads
         x0 = self.encoder(motion)
         x0 = torch.cat([x0[:, :1] + self.robot_embedding, x0[:, 1:]], dim=1)
-        dp = current[:, None, :, :] - current[:, :, None, :]  # (B, A, A, 2) key j minus query i
-        dv = velocity[:, None, :, :] - velocity[:, :, None, :]
-        dist = torch.linalg.vector_norm(dp, dim=-1, keepdim=True)
-        closing = (dp * dv).sum(-1, keepdim=True) / (dist + 0.1)
-        edges = self.edge_encoder(torch.cat([dp, dv, dist, closing], dim=-1))
         eye = torch.eye(n_agents, dtype=torch.bool, device=present.device)
-        blocked = (~present[:, None, :] & ~eye)[:, None]  # (B, 1, A, A)
+        blocked = ~present[:, None, :] & ~eye  # (B, A, A): key j hidden from query i
+        bias = self.pair_bias(pair_features(current, velocity)).masked_fill(
+            blocked[..., None], -math.inf
+        )  # (B, A, A, H·L)
+        bias = bias.permute(0, 3, 1, 2)
+        state = torch.cat([current * 0.25, velocity], dim=-1)[:, None]  # (B, 1, A, 4)
         x = x0
-        for layer in self.layers:
-            x = layer(x, edges, blocked)
+        for k, layer in enumerate(self.layers):
+            x = layer(x, bias[:, k * h : (k + 1) * h], state)
         out = self.decoder(torch.cat([self.norm(x[:, 1:]), x0[:, 1:]], dim=-1))
         return out.view(bsz, n_agents - 1, T_PRED, 2)
 

@@ -1,0 +1,14 @@
+# @package _global_
+# ICP against the number of calibration episodes (Table 1 rows ICP1-6).
+defaults:
+  - override /launcher: joblib
+name: calibration_size
+humans: 10
+cases: 100
+ni: 3
+record: {mcap: false, rerun: false}
+hydra:
+  sweeper:
+    params:
+      method: icp
+      cs: 2,4,8,16,32,64

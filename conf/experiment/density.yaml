@@ -1,0 +1,14 @@
+# @package _global_
+# Paper Figure 3: CR and NT against crowd density (PSE). Run with
+#   python -m icp_pipeline -m experiment=density
+defaults:
+  - override /launcher: joblib
+name: density
+cases: 100
+es: pse
+record: {mcap: false, rerun: false}
+hydra:
+  sweeper:
+    params:
+      method: icp,offcp,acp_a,acp_w,orca
+      humans: 5,10,15,20

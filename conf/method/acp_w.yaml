@@ -1,0 +1,6 @@
+name: acp_w
+aggregation: max
+gamma: 0.01
+alpha: ${alpha}
+window: 30
+es: ${es}

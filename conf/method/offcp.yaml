@@ -1,0 +1,5 @@
+name: offcp
+cs: ${cs}
+alpha: ${alpha}
+es: ${es}
+undersized: max

@@ -1,0 +1,2 @@
+name: orca
+max_speed: 1.0

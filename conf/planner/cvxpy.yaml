@@ -1,0 +1,3 @@
+name: cvxpy
+velocity_limit: box
+horizon: 49

@@ -1,0 +1,3 @@
+name: scp_osqp
+velocity_limit: box   # box | norm (inscribed polygon)
+horizon: 49

@@ -1,0 +1,2 @@
+mcap: true
+rerun: true

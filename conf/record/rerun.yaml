@@ -1,0 +1,2 @@
+mcap: false
+rerun: true

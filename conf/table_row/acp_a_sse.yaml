@@ -1,0 +1,5 @@
+# @package _global_
+# Paper Table 1, row acp_a_sse.
+defaults:
+  - override /method: acp_a
+es: sse

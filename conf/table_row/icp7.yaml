@@ -1,0 +1,7 @@
+# @package _global_
+# Paper Table 1, row icp7.
+defaults:
+  - override /method: icp
+ni: 1
+cs: 8
+es: pse

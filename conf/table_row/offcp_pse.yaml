@@ -1,0 +1,6 @@
+# @package _global_
+# Paper Table 1, row offcp_pse.
+defaults:
+  - override /method: offcp
+cs: 8
+es: pse

@@ -1,0 +1,6 @@
+# @package _global_
+# Paper Table 1, row offcp_sse.
+defaults:
+  - override /method: offcp
+cs: 8
+es: sse
