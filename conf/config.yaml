@@ -1,6 +1,7 @@
 # Primary config of `python -m icp_pipeline`. Values only; the shorthands below fan out into the
 # groups by interpolation, so `-m humans=5,10,15,20 ni=3 cs=8` sweeps what the paper sweeps.
 defaults:
+  - _self_   # first: table rows and experiments override the values below
   - method: icp
   - predictor: transformer
   - simulator: orca
@@ -10,7 +11,6 @@ defaults:
   - launcher: basic
   - optional table_row: null
   - optional experiment: null
-  - _self_
 
 # --- shorthands -------------------------------------------------------------------------------
 humans: 10          # humans per episode

@@ -36,5 +36,18 @@ def main(cfg: DictConfig) -> None:
     print(format_table(cases))
 
 
-if __name__ == "__main__":
+def hoist_multirun_flag(argv: list[str]) -> list[str]:
+    """Move -m/--multirun before the overrides: argparse cannot split Hydra's positional
+    overrides around a flag, and `python -m icp_pipeline method=icp -m humans=5,10` is the
+    documented form."""
+    flags = [a for a in argv[1:] if a in ("-m", "--multirun")]
+    return [argv[0], *flags, *(a for a in argv[1:] if a not in ("-m", "--multirun"))]
+
+
+def cli() -> None:
+    sys.argv = hoist_multirun_flag(sys.argv)
     main()
+
+
+if __name__ == "__main__":
+    cli()

@@ -101,7 +101,7 @@ class _Fanout:
             r.on_end(result, metrics)
 
 
-def make_recorders(cfg: dict, job_dir: Path, case: int) -> list:
+def make_recorders(cfg: dict, job_dir: Path, case: int, dt: float) -> list:
     logs = job_dir / "logs"
     meta = {"case": str(case), "seed": str(cfg["seed"]), "run_name": str(cfg["run_name"])}
     recorders = []
@@ -110,11 +110,13 @@ def make_recorders(cfg: dict, job_dir: Path, case: int) -> list:
     if cfg["record"]["mcap"]:
         from icp_pipeline.record.mcap_log import McapRecorder
 
-        recorders.append(McapRecorder(logs / f"case_{case:05d}.mcap", case=case, metadata=meta))
+        recorders.append(McapRecorder(logs / f"case_{case:05d}.mcap", case=case, metadata=meta,
+                                       dt=dt))  # fmt: skip
     if cfg["record"]["rerun"]:
         from icp_pipeline.record.rerun_log import RerunRecorder
 
-        recorders.append(RerunRecorder(logs / f"case_{case:05d}.rrd", case=case, metadata=meta))
+        recorders.append(RerunRecorder(logs / f"case_{case:05d}.rrd", dt=dt,
+                                        name=f"{cfg['run_name']}/case_{case:05d}"))  # fmt: skip
     return recorders
 
 
@@ -157,7 +159,7 @@ def run_job(cfg: dict, job_dir: Path, progress: Callable | None = None) -> pd.Da
             if cfg["overwrite"] or not (job_dir / "cases" / f"{k:05d}.parquet").exists()]  # fmt: skip
     try:
         for k in progress(todo) if progress else todo:
-            row, steps, _ = run_case(cfg, k, method, parts, make_recorders(cfg, job_dir, k))
+            row, steps, _ = run_case(cfg, k, method, parts, make_recorders(cfg, job_dir, k, parts.crowd.time_step))
             _atomic_parquet(steps, job_dir / "steps" / f"{k:05d}.parquet")
             _atomic_parquet(pd.DataFrame([row]), job_dir / "cases" / f"{k:05d}.parquet")
     finally:

@@ -118,13 +118,14 @@ class _CvxpySubproblem:
             self._previous.value = problem.previous
 
     def solve(
-        self, normals: np.ndarray, lower: np.ndarray, warm_start: np.ndarray | None
+        self, normals: np.ndarray, lower: np.ndarray, point: np.ndarray, fresh: bool
     ) -> np.ndarray | None:
-        """See ``ConvexSubproblem.solve``; shapes (N, C, 2), (N, C) -> (H+1, 2).
+        """See ``ConvexSubproblem.solve``; shapes (N, C, 2), (N, C), (H+1, 2) -> (H+1, 2).
 
-        CLARABEL is an interior-point solver and is not warm-started: ``warm_start`` is unused.
+        CLARABEL is an interior-point solver and is not warm-started: ``point`` and ``fresh``
+        are unused.
         """
-        del warm_start
+        del point, fresh
         if self._normals is not None and self._lower is not None:
             self._normals.value = normals.reshape(-1, 2)
             self._lower.value = lower.ravel()
@@ -135,3 +136,7 @@ class _CvxpySubproblem:
         if self._problem.status not in _ACCEPTED:
             return None
         return np.array(self._positions.value)
+
+    def duals(self) -> None:
+        """CLARABEL needs no warm start: plans from the reference carry no duals."""
+        return None

@@ -25,6 +25,7 @@ import time
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from icp_pipeline.plan.config import MpcConfig
 from icp_pipeline.plan.plan import Plan
@@ -37,6 +38,8 @@ _ACCEPTED = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCU
 _INFINITY = osqp.constant("OSQP_INFTY")
 # OSQP's default initial rho; reset every solve so a result does not depend on earlier calls.
 _RHO = 0.1
+# Half-bandwidth of P in the interleaved layout: second differences reach two points (4 entries).
+_BANDS = 4
 
 
 class ScpOsqpPlanner:
@@ -113,6 +116,13 @@ class _OsqpSubproblem:
         smooth = 2.0 * config.w_smooth / dt**2
         diagonal = 2.0 * (config.w_goal + (config.w_reg if regularised else 0.0))
         hessian = smooth * sp.kron(d2_free.T @ d2_free, eye2) + diagonal * sp.identity(2 * horizon)
+        # Banded Cholesky factor of P, for the unconstrained minimiser -P^-1 q.
+        dense = hessian.toarray()
+        upper = np.zeros((_BANDS + 1, 2 * horizon))
+        for offset in range(_BANDS + 1):
+            upper[_BANDS - offset, offset:] = np.diagonal(dense, offset)
+        self._cholesky = cholesky_banded(upper)
+        self._free = np.zeros((horizon + 1, 2))
         self._q_start = smooth * sp.kron(d2_free.T @ d2_start, eye2).toarray()  # (2H, 2)
         self._w_goal2 = 2.0 * config.w_goal
         self._w_reg2 = 2.0 * config.w_reg if regularised else 0.0
@@ -141,6 +151,9 @@ class _OsqpSubproblem:
         self._q = np.zeros(2 * horizon)
         self._zero_duals = np.zeros(n_rows)
         self._start = np.zeros(2)
+        self._steps = steps
+        self._reset = True
+        self._initial_duals = self._duals = self._zero_duals
         self._solver = osqp.OSQP()
         self._solver.setup(
             sp.triu(hessian, format="csc"),
@@ -171,23 +184,45 @@ class _OsqpSubproblem:
         shift = self._faces @ problem.start
         self._l[: shift.size] = shift - self._half_width
         self._u[: shift.size] = shift + self._half_width
+        self._free = np.vstack(
+            [problem.start, cho_solve_banded((self._cholesky, False), -q).reshape(-1, 2)]
+        )
+        # The previous plan's duals fit when it came from a QP of the same rows (same N).
+        duals = problem.previous_duals
+        fits = duals is not None and duals.shape == self._zero_duals.shape
+        self._initial_duals = duals if fits else self._zero_duals
+        self._reset = True
 
     def solve(
-        self, normals: np.ndarray, lower: np.ndarray, warm_start: np.ndarray | None
+        self, normals: np.ndarray, lower: np.ndarray, point: np.ndarray, fresh: bool
     ) -> np.ndarray | None:
         """See ``ConvexSubproblem.solve``; shapes (N, C, 2), (N, C), (H+1, 2) -> (H+1, 2)."""
+        self._reset |= fresh
+        # If the unconstrained minimiser meets every row it is the exact QP solution; this also
+        # spares OSQP 1.1's polishing, which prints to stdout when no row is active.
+        loads = np.abs(np.diff(self._free, axis=0) @ self._faces.T)
+        reach = np.einsum("ncj,cj->nc", normals, self._free[1 : self._steps + 1])
+        if np.all(loads <= self._half_width) and np.all(reach >= lower):
+            self._duals = self._zero_duals  # no active row: all duals vanish
+            return self._free.copy()
         self._l[self._n_velocity_rows :] = lower.ravel()
         if self._collision_slots.size:
             # Only with entries to change: an empty partial update makes OSQP 1.1 read a
             # full-length Ax from the empty buffer and crash.
             self._solver.update(Ax=normals.ravel(), Ax_idx=self._collision_slots)
-        if warm_start is None:
-            self._solver.update(l=self._l)
-        else:
+        if self._reset:
             self._solver.update(q=self._q, l=self._l, u=self._u)
             self._solver.update_settings(rho=_RHO)
-            self._solver.warm_start(x=warm_start[1:].ravel(), y=self._zero_duals)
+            self._solver.warm_start(x=point[1:].ravel(), y=self._initial_duals)
+            self._reset = False
+        else:
+            self._solver.update(l=self._l)
         result = self._solver.solve(raise_error=False)
         if result.info.status_val not in _ACCEPTED:
             return None
+        self._duals = np.array(result.y)
         return np.vstack([self._start, result.x.reshape(self._horizon, 2)])
+
+    def duals(self) -> np.ndarray:
+        """Dual variables of the last solved QP, shape (HF + NC,)."""
+        return self._duals

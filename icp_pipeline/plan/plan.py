@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
@@ -35,6 +35,10 @@ class Plan:
         SCP iterations (QP solves) spent, restarts included.
     solve_time : float
         Wall-clock seconds of the ``solve`` call.
+    duals : ndarray, shape (M,), or None
+        Dual variables of the last QP, in the producing solver's row layout (M rows); a solve
+        given this plan as ``previous`` warm-starts from them when the layout matches.
+        Read-only. None when the solver has none to offer.
     """
 
     status: PlanStatus
@@ -43,6 +47,7 @@ class Plan:
     cost: float
     iterations: int
     solve_time: float
+    duals: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.status not in PLAN_STATUSES:
@@ -61,6 +66,12 @@ class Plan:
         # Frozen dataclass: the validated, read-only copies replace the inputs.
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "velocities", velocities)
+        if self.duals is not None:
+            duals = np.array(self.duals, dtype=np.float64)
+            if duals.ndim != 1:
+                raise ValueError(f"duals: expected shape (M,), got {duals.shape}")
+            duals.flags.writeable = False
+            object.__setattr__(self, "duals", duals)
 
     @property
     def horizon(self) -> int:

@@ -51,6 +51,8 @@ class Problem:
         Required centre distance robot_radius + human_radius + radii[tau - 1]; may hold +inf.
     previous : ndarray, shape (H+1, 2), or None
         Positions of the plan to regularise toward (and to warm-start from).
+    previous_duals : ndarray, shape (M,), or None
+        That plan's QP duals (``Plan.duals``), to warm-start an iterative QP solver.
     """
 
     start: np.ndarray
@@ -58,6 +60,7 @@ class Problem:
     obstacles: np.ndarray
     clearance: np.ndarray
     previous: np.ndarray | None
+    previous_duals: np.ndarray | None
 
     @property
     def n_humans(self) -> int:
@@ -97,8 +100,7 @@ def make_problem(
     n_steps = config.n_collision_steps
     if pred.ndim != 3 or pred.shape[2] != 2 or pred.shape[1] < n_steps:
         raise ValueError(
-            f"predictions: expected shape (N, T_pred, 2) with T_pred >= {n_steps}, "
-            f"got {pred.shape}"
+            f"predictions: expected shape (N, T_pred, 2) with T_pred >= {n_steps}, got {pred.shape}"
         )
     if not np.all(np.isfinite(pred)):
         raise ValueError("predictions: must be finite")
@@ -111,20 +113,19 @@ def make_problem(
     # +inf is a legitimate conformal radius (undersized / adaptive CP); it means infeasible.
     if np.any(np.isnan(rad)) or np.any(rad < 0):
         raise ValueError(f"radii: must be >= 0 (+inf allowed), got {rad}")
-    prev = None
+    prev = duals = None
     if previous is not None:
         if not isinstance(previous, Plan):
             raise ValueError(f"previous: expected a Plan or None, got {type(previous).__name__}")
         if previous.horizon != config.horizon:
             raise ValueError(
-                f"previous: expected a plan with horizon {config.horizon}, "
-                f"got {previous.horizon}"
+                f"previous: expected a plan with horizon {config.horizon}, got {previous.horizon}"
             )
         if not np.all(np.isfinite(previous.positions)):
             raise ValueError("previous: positions must be finite")
-        prev = previous.positions
+        prev, duals = previous.positions, previous.duals
     clearance = config.robot_radius + config.human_radius + rad[:n_steps]
-    return Problem(start_arr, goal_arr, pred[:, :n_steps].copy(), clearance, prev)
+    return Problem(start_arr, goal_arr, pred[:, :n_steps].copy(), clearance, prev, duals)
 
 
 def velocity_faces(config: MpcConfig) -> tuple[np.ndarray, float]:

@@ -35,7 +35,7 @@ class ConvexSubproblem(Protocol):
     """One QP backend, already bound to a ``Problem`` (start, goal, previous plan)."""
 
     def solve(
-        self, normals: np.ndarray, lower: np.ndarray, warm_start: np.ndarray | None
+        self, normals: np.ndarray, lower: np.ndarray, point: np.ndarray, fresh: bool
     ) -> np.ndarray | None:
         """Solve the QP with collision rows ``normals . p_tau >= lower``.
 
@@ -43,15 +43,21 @@ class ConvexSubproblem(Protocol):
         ----------
         normals : ndarray, shape (N, C, 2)
         lower : ndarray, shape (N, C)
-        warm_start : ndarray, shape (H+1, 2), or None
-            Positions to start the solver from, resetting its internal state; None continues
-            from the solver's previous QP of this SCP run.
+        point : ndarray, shape (H+1, 2)
+            The linearisation point.
+        fresh : bool
+            True for the first QP from an initial guess: an iterative solver then restarts
+            from ``point``; otherwise it may continue from its previous QP of this run.
 
         Returns
         -------
         ndarray, shape (H+1, 2), or None
             The QP's positions, or None when the QP is infeasible or the solver failed.
         """
+        ...
+
+    def duals(self) -> np.ndarray | None:
+        """Dual variables (M,) of the last solved QP, for ``Plan.duals``; None if unavailable."""
         ...
 
 
@@ -84,7 +90,7 @@ def run_scp(qp: ConvexSubproblem, problem: Problem, config: MpcConfig, started: 
         current, accepted, converged = guess, 0, False
         while iterations < config.scp_max_iter:
             normals, lower = linearise(current, problem, config.collision_margin)
-            solution = qp.solve(normals, lower, current if accepted == 0 else None)
+            solution = qp.solve(normals, lower, current, accepted == 0)
             iterations += 1
             if solution is None:
                 break
@@ -96,12 +102,13 @@ def run_scp(qp: ConvexSubproblem, problem: Problem, config: MpcConfig, started: 
                 converged = True
                 break
         if accepted:
-            return _checked(current, converged, iterations, problem, config, started)
+            return _checked(current, qp.duals(), converged, iterations, problem, config, started)
     return infeasible_plan(problem, config, iterations, time.perf_counter() - started)
 
 
 def _checked(
     positions: np.ndarray,
+    duals: np.ndarray | None,
     converged: bool,
     iterations: int,
     problem: Problem,
@@ -119,4 +126,5 @@ def _checked(
         cost=objective(positions, velocities, problem, config),
         iterations=iterations,
         solve_time=time.perf_counter() - started,
+        duals=duals,
     )

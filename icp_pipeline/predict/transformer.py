@@ -29,8 +29,8 @@ from icp_pipeline.predict.cv import extrapolation
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "transformer.pt"
 CHECKPOINT_FORMAT = "icp_pipeline.predict.transformer/1"
-_AGENT_IN = 3 * T_OBS + 2  # relative positions, validity, velocity
-_PAIR_IN = 8  # see pair_features
+_AGENT_IN = 3 * T_OBS + 3  # relative positions, validity, velocity, robot flag
+_PAIR_IN = 9  # see pair_features
 _HORIZON = 5.0  # s, ORCA's time horizon, for the closest-approach feature
 
 
@@ -42,7 +42,7 @@ class ModelConfig:
     edge_width: int = 16
     heads: int = 4
     layers: int = 2
-    ffn_width: int = 96
+    ffn_width: int = 64
     decoder_width: int = 64
 
     def __post_init__(self) -> None:
@@ -56,8 +56,8 @@ class ModelConfig:
 class ModelInput(NamedTuple):
     """Model input, float32 unless said otherwise.
 
-    motion (B, A, 3·T_obs+2): positions relative to the anchor (0 where invalid), validity, and
-    the constant-velocity estimate in m/s; current (B, A, 2) constant-velocity position at t
+    motion (B, A, 3·T_obs+3): positions relative to the anchor (0 where invalid), validity, the
+    constant-velocity estimate in m/s and a robot flag; current (B, A, 2) constant-velocity position at t
     relative to the robot's; velocity (B, A, 2) m/s; present (B, A) bool agents with a valid frame.
     """
 
@@ -77,8 +77,10 @@ def model_input(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np.
     ex = extrapolation(history, valid)
     rel = np.where(valid[..., None], history - ex.anchor[..., None, :], 0.0)
     bsz, n_agents = valid.shape[:2]
+    robot = np.zeros((bsz, n_agents, 1))
+    robot[:, 0] = 1.0
     motion = np.concatenate(
-        [rel.reshape(bsz, n_agents, 2 * T_OBS), valid, ex.velocity], axis=-1, dtype=np.float32
+        [rel.reshape(bsz, n_agents, 2 * T_OBS), valid, ex.velocity, robot], axis=-1, dtype=np.float32
     )
     now = ex.anchor + (ex.age * TIME_STEP)[..., None] * ex.velocity
     inputs = ModelInput(
@@ -95,79 +97,83 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     for k in range(len(sizes) - 1):
         layers.append(nn.Linear(sizes[k], sizes[k + 1]))
         if k < len(sizes) - 2:
-            layers.append(nn.ReLU())
+            layers.append(nn.ReLU(inplace=True))
     return nn.Sequential(*layers)
 
 
 def pair_features(current: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
-    """Relative geometry of every (query i, key j) pair at t.
+    """Rotation-invariant geometry of every (query i, key j) pair at t.
 
-    current, velocity: (B, A, 2). Returns (B, A, A, 8): p_j - p_i (2), v_j - v_i (2), distance,
-    closing speed, speed of i toward j, and the distance at the closest approach within
-    ``_HORIZON`` s if both kept their velocities (the quantity ORCA reacts to).
+    current, velocity: (B, A, 2), agent 0 the robot. Returns (F = 9, B, A, A): distance, relative
+    speed, closing speed, speed of i toward j, speed of j toward i, time and distance of the
+    closest approach within ``_HORIZON`` s at constant velocities (what ORCA reacts to), whether
+    j is the robot, and a constant 1 (the bias of the next layer). Inner products come from one
+    Gram matrix.
     """
-    dp = current[:, None, :, :] - current[:, :, None, :]
-    dv = velocity[:, None, :, :] - velocity[:, :, None, :]
-    dist = torch.linalg.vector_norm(dp, dim=-1, keepdim=True)
+    n_agents = current.shape[1]
+    both = torch.cat([current, velocity], dim=1)  # (B, 2A, 2)
+    gram = both @ both.transpose(1, 2)  # (B, 2A, 2A)
+    pp, pv = gram[:, :n_agents, :n_agents], gram[:, :n_agents, n_agents:]  # p_i·p_j, p_i·v_j
+    vv, vp = gram[:, n_agents:, n_agents:], gram[:, n_agents:, :n_agents]  # v_i·v_j, v_i·p_j
+    p2, v2 = pp.diagonal(dim1=1, dim2=2), vv.diagonal(dim1=1, dim2=2)
+    pv_self = pv.diagonal(dim1=1, dim2=2)
+    dist2 = (p2[:, :, None] + p2[:, None, :] - 2.0 * pp).clamp_min(0.0)
+    speed2 = (v2[:, :, None] + v2[:, None, :] - 2.0 * vv).clamp_min(0.0)
+    toward_i = vp - pv_self[:, :, None]  # (p_j - p_i)·v_i
+    toward_j = pv_self[:, None, :] - pv  # (p_j - p_i)·v_j
+    dp_dv = toward_j - toward_i
+    dist = dist2.sqrt()
     inv = 1.0 / (dist + 0.1)
-    dp_dv = (dp * dv).sum(-1, keepdim=True)
-    toward = (dp * velocity[:, :, None, :]).sum(-1, keepdim=True) * inv
-    t_min = (-dp_dv / ((dv * dv).sum(-1, keepdim=True) + 1e-3)).clamp(0.0, _HORIZON)
-    d_min = torch.linalg.vector_norm(dp + dv * t_min, dim=-1, keepdim=True)
-    return torch.cat([dp * 0.25, dv, dist * 0.25, -dp_dv * inv, toward, d_min], dim=-1)
+    t_min = (-dp_dv / (speed2 + 1e-3)).clamp(0.0, _HORIZON)
+    d_min = (dist2 + t_min * (2.0 * dp_dv + t_min * speed2)).clamp_min(0.0).sqrt()
+    robot = torch.zeros_like(dist)
+    robot[:, :, 0] = 1.0
+    return torch.stack(
+        [dist * 0.25, speed2.sqrt(), -dp_dv * inv, toward_i * inv, -toward_j * inv, t_min * 0.2,
+         d_min * 0.25, robot, torch.ones_like(dist)]  # fmt: skip
+    )
 
 
 class InteractionLayer(nn.Module):
-    """Pre-norm attention across agents, then an MLP.
-
-    Attention logits get a per-head bias from the pair geometry; each head's value carries, beside
-    the learned vector, the key's position and velocity, so that the head returns the
-    attention-weighted relative position and velocity of the others.
-    """
+    """Attention across agents with given weights, then an MLP of the agent and what it gathered
+    (residual)."""
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        d, h = config.width, config.heads
-        self.heads = h
-        self.norm1 = nn.LayerNorm(d)
-        self.qkv = nn.Linear(d, 3 * d)
-        self.out = nn.Linear(d + 4 * h, d)
-        self.norm2 = nn.LayerNorm(d)
-        self.ffn = _mlp([d, config.ffn_width, d])
+        d = config.width
+        self.heads = config.heads
+        self.value = nn.Linear(d, d)
+        self.ffn = _mlp([2 * d, config.ffn_width, d])
 
-    def forward(self, x: torch.Tensor, bias: torch.Tensor, state: torch.Tensor) -> torch.Tensor:
-        """x (B, A, D); bias (B, H, A, A) logit bias, -inf for masked keys; state (B, 1, A, 4)
-        scaled position and velocity -> (B, A, D)."""
+    def forward(self, x: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
+        """x (B, A, D); weights (B, H, A, A) attention of query i on key j (rows sum to 1)
+        -> (B, A, D)."""
         bsz, n_agents, d = x.shape
-        h = self.heads
-        q, k, v = self.qkv(self.norm1(x)).view(bsz, n_agents, 3, h, d // h).permute(2, 0, 3, 1, 4)
-        logits = torch.baddbmm(
-            bias.reshape(-1, n_agents, n_agents),
-            q.reshape(-1, n_agents, d // h),
-            k.reshape(-1, n_agents, d // h).transpose(1, 2),
-            alpha=1.0 / math.sqrt(d // h),
-        ).view(bsz, h, n_agents, n_agents)
-        weights = torch.exp(logits - logits.amax(dim=-1, keepdim=True))
-        values = torch.cat([v, state.expand(bsz, h, n_agents, 4)], dim=-1)
-        mixed = (weights @ values) / weights.sum(dim=-1, keepdim=True)  # (B, H, A, D/H + 4)
-        mixed = torch.cat([mixed[..., : d // h], mixed[..., d // h :] - state], dim=-1)
-        x = x + self.out(mixed.transpose(1, 2).reshape(bsz, n_agents, d + 4 * h))
-        return x + self.ffn(self.norm2(x))
+        v = self.value(x).view(bsz, n_agents, self.heads, -1).transpose(1, 2)
+        mixed = (weights @ v).transpose(1, 2).reshape(bsz, n_agents, d)
+        return x + self.ffn(torch.cat([x, mixed], dim=-1))
 
 
 class InteractionTransformer(nn.Module):
-    """Offsets (B, N, T_pred, 2) from the humans' constant-velocity extrapolation."""
+    """Offsets (B, N, T_pred, 2) from the humans' constant-velocity extrapolation.
+
+    Attention weights of every layer and head come from an MLP of the pair geometry
+    (``pair_features``), softmax over the unmasked keys (an agent always sees itself); the first
+    aggregation also returns each head's attention-weighted relative position and velocity of the
+    others, added to the agent encoding, so that the layers know where the attended agents are.
+    """
 
     def __init__(self, config: ModelConfig, generator: torch.Generator | None = None) -> None:
         super().__init__()
         self.config = config
-        d = config.width
+        d, k = config.width, config.heads * config.layers
         self.encoder = _mlp([_AGENT_IN, d, d])
-        self.robot_embedding = nn.Parameter(torch.zeros(d))
-        self.pair_bias = _mlp([_PAIR_IN, config.edge_width, config.heads * config.layers])
+        self.pair_hidden = nn.Linear(_PAIR_IN, config.edge_width, bias=False)  # F has a ones row
+        self.pair_logits = nn.Linear(config.edge_width, k, bias=False)  # softmax ignores a bias
+        self.geometry = nn.Linear(4 * k, d)
         self.layers = nn.ModuleList(InteractionLayer(config) for _ in range(config.layers))
         self.norm = nn.LayerNorm(d)
-        self.decoder = _mlp([2 * d, config.decoder_width, 2 * T_PRED])
+        self.decoder = _mlp([d, config.decoder_width, 2 * T_PRED])
         self._initialise(generator)
 
     def _initialise(self, generator: torch.Generator | None) -> None:
@@ -178,29 +184,38 @@ class InteractionTransformer(nn.Module):
                 if isinstance(module, nn.Linear):
                     bound = 1.0 / math.sqrt(module.in_features)
                     module.weight.uniform_(-bound, bound, generator=generator)
-                    module.bias.uniform_(-bound, bound, generator=generator)
+                    if module.bias is not None:
+                        module.bias.uniform_(-bound, bound, generator=generator)
             self.decoder[-1].weight.zero_()
             self.decoder[-1].bias.zero_()
+
+    def attention(self, current: torch.Tensor, velocity: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        """Attention weights (B, H·L, A, A) of query i on key j; masked keys (absent agents other
+        than i itself) get exactly 0. current, velocity (B, A, 2); present (B, A) bool."""
+        bsz, n_agents = present.shape
+        feats = pair_features(current, velocity).reshape(_PAIR_IN, -1)  # (F, B·A·A)
+        hidden = (self.pair_hidden.weight @ feats).relu_()  # (E, B·A·A)
+        logits = self.pair_logits.weight @ hidden
+        logits = logits.view(-1, bsz, n_agents, n_agents)  # (H·L, B, A, A)
+        eye = torch.eye(n_agents, dtype=torch.bool, device=present.device)
+        logits.masked_fill_(~present[:, None, :] & ~eye, -math.inf)
+        weights = (logits - logits.amax(dim=-1, keepdim=True)).exp_()
+        weights = weights / weights.sum(dim=-1, keepdim=True)
+        return weights.transpose(0, 1)
 
     def forward(self, inputs: ModelInput) -> torch.Tensor:
         """``ModelInput`` of B scenes with A = 1+N agents -> offsets (B, N, T_pred, 2)."""
         motion, current, velocity, present = inputs
         bsz, n_agents = present.shape
         h = self.config.heads
-        x0 = self.encoder(motion)
-        x0 = torch.cat([x0[:, :1] + self.robot_embedding, x0[:, 1:]], dim=1)
-        eye = torch.eye(n_agents, dtype=torch.bool, device=present.device)
-        blocked = ~present[:, None, :] & ~eye  # (B, A, A): key j hidden from query i
-        bias = self.pair_bias(pair_features(current, velocity)).masked_fill(
-            blocked[..., None], -math.inf
-        )  # (B, A, A, H·L)
-        bias = bias.permute(0, 3, 1, 2)
+        weights = self.attention(current, velocity, present)
         state = torch.cat([current * 0.25, velocity], dim=-1)[:, None]  # (B, 1, A, 4)
-        x = x0
+        seen = (weights @ state - state).transpose(1, 2).reshape(bsz, n_agents, -1)
+        x = self.encoder(motion) + self.geometry(seen)
         for k, layer in enumerate(self.layers):
-            x = layer(x, bias[:, k * h : (k + 1) * h], state)
-        out = self.decoder(torch.cat([self.norm(x[:, 1:]), x0[:, 1:]], dim=-1))
-        return out.view(bsz, n_agents - 1, T_PRED, 2)
+            x = layer(x, weights[:, k * h : (k + 1) * h])
+        out = self.decoder(self.norm(x))[:, 1:]
+        return out.reshape(bsz, n_agents - 1, T_PRED, 2)
 
 
 class TransformerPredictor:

@@ -119,7 +119,7 @@ def audit(job_dir: Path, max_cases: int | None = None) -> AuditReport:
                 from icp_pipeline.record.mcap_log import McapRecorder, mcap_content_hash
 
                 fresh_log = Path(tmp) / stored_log.name
-                recorders.append(McapRecorder(fresh_log, case=k, metadata={}))
+                recorders.append(McapRecorder(fresh_log, case=k, metadata={}, dt=parts.crowd.time_step))
             row, steps, _ = run_case(cfg, k, method, parts, recorders)
             stored_row = pd.read_parquet(job_dir / "cases" / f"{k:05d}.parquet").iloc[0].to_dict()
             compare_rows(k, stored_row, _through_parquet(pd.DataFrame([row]), tmp).iloc[0].to_dict(),

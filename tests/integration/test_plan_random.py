@@ -58,15 +58,14 @@ def cases(config: MpcConfig) -> list[Case]:
                 icp = fast.solve(start, goal, predictions, wider, previous=plan)
             if ref.status != "infeasible":
                 icp_ref = reference.solve(start, goal, predictions, wider, previous=ref)
-            out.append(
-                Case(n_humans, start, goal, predictions, radii, plan, ref, warm, wider, icp, icp_ref)
-            )
+            solves = (plan, ref, warm, wider, icp, icp_ref)
+            out.append(Case(n_humans, start, goal, predictions, radii, *solves))
     return out
 
 
 def test_enough_problems_are_solved(cases: list[Case]) -> None:
-    # About a quarter of these synthetic states are infeasible (humans walk straight at the
-    # robot); the comparisons below need at least 50 problems that both planners solve.
+    # Some synthetic states are infeasible (humans walk straight at the robot); the
+    # comparisons below need at least 50 problems that both planners solve.
     assert sum(c.fast.status == c.reference.status == "solved" for c in cases) >= 50
     for n_humans in CROWDS:
         assert any(c.fast.status == "solved" for c in cases if c.n_humans == n_humans)

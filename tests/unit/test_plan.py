@@ -49,9 +49,7 @@ def spec_cost(plan: Plan, goal: np.ndarray, config: MpcConfig, previous: Plan | 
     """SPEC §3 objective at ``plan``, with the regularisation term when ``previous`` is given."""
     p, v = plan.positions, plan.velocities
     cost = config.w_goal * sum(np.sum((p[k] - goal) ** 2) for k in range(config.horizon + 1))
-    cost += config.w_smooth * sum(
-        np.sum((v[k + 1] - v[k]) ** 2) for k in range(config.horizon - 1)
-    )
+    cost += config.w_smooth * sum(np.sum((v[k + 1] - v[k]) ** 2) for k in range(config.horizon - 1))
     if previous is not None:
         cost += config.w_reg * np.sum((p - previous.positions) ** 2)
     return float(cost)
