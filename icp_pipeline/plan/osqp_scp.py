@@ -1,21 +1,28 @@
 """SCP MPC with OSQP: QP structure built once per crowd size, only its numbers updated.
 
 Shapes: N humans, T_pred prediction steps, C constrained plan steps, H plan steps, F velocity
-faces.
+faces, M = HF + NC QP rows.
 
 Decision variables are the positions p_1..p_H only, interleaved as x = (p_1x, p_1y, ...,
 p_Hx, p_Hy), shape (2H,); p_0 = start is eliminated and velocities are the differences
 (p_{k+1} - p_k) / dt. Compared with optimising velocities (positions = start + cumsum), this
-keeps P banded (the cumulative sum makes it dense) and each collision row down to two entries;
-an ADMM iteration measured ~3x cheaper here at the same iteration counts.
+keeps P banded (the cumulative sum makes it dense) and each collision row down to two entries:
+an ADMM iteration measured ~3x cheaper here at the same iteration counts. Keeping p_0 as a
+variable pinned by an equality row cost ~25 % more ADMM iterations.
 
 QP (OSQP form: minimise 1/2 x'Px + q'x subject to l <= Ax <= u):
 - P = 2 (w_goal I + (w_smooth / dt^2) D2'D2 [+ w_reg I]), D2 the second difference on
   p_1..p_H with p_0 fixed. Fixed per solver.
 - q = 2 (w_smooth / dt^2) D2'd2 start - 2 w_goal g [- 2 w_reg p^prev]: updated per solve.
 - Rows 0..HF-1: velocity faces |c_f . (p_{k+1} - p_k)| <= b dt (k = 0 moves start into l, u).
-- Rows HF..HF+NC-1: collision half-planes n_{i,tau} . p_tau >= lower_{i,tau}; the normals are
-  entries of A, updated every SCP iteration.
+- Rows HF..M-1: collision half-planes n_{i,tau} . p_tau >= lower_{i,tau}; the normals are
+  entries of A, updated every SCP iteration (a partial update of those entries only).
+
+Speed and accuracy: OSQP at eps 1e-4 with polishing (solutions exact on their active set, so
+SCP converges in few iterations and matches the reference to ~1e-5 m); a solve regularised to
+a previous plan starts from that plan's positions and duals (``Plan.duals``); when the
+unconstrained minimiser -P^-1 q (one banded Cholesky solve per call) meets every row, it is
+the QP's solution and OSQP is skipped.
 """
 
 from __future__ import annotations
@@ -47,7 +54,8 @@ class ScpOsqpPlanner:
 
     One OSQP solver is set up per (number of humans, regularised or not) on first use and
     reused: later solves update q, l, u and the collision entries of A only. A solve is a pure
-    function of its arguments: the solver's iterates and step size are reset at every call.
+    function of its arguments (bit for bit): the solver's iterates and step size are reset at
+    every call, from ``previous`` (positions and duals) when given.
 
     Parameters
     ----------
@@ -74,7 +82,8 @@ class ScpOsqpPlanner:
         predictions : ndarray, shape (N, T_pred, 2)
             ``predictions[i, tau - 1]`` is human i's predicted position at t + tau.
         radii : ndarray, shape (T_pred,)
-            Conformal margins per prediction step, >= 0; +inf makes the problem infeasible.
+            Conformal margins per prediction step, >= 0. Only steps 1..n_collision_steps are
+            constrained; +inf there makes the problem infeasible (when N > 0).
         previous : Plan, optional
             Plan of the same H to regularise toward and warm-start from.
 

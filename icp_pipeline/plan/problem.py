@@ -155,13 +155,13 @@ def stationary_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
 
 
 def escape_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
-    """A restart point for SCP: the best constant-velocity plan, positions (H+1, 2).
+    """A restart point for SCP: the best constant-velocity escape, positions (H+1, 2).
 
     A plan that satisfies the true collision constraints (with the margin) also satisfies its
-    own tangent half-planes, so linearising there gives a feasible QP. Candidates are standing
-    still and moving at full or half the limit speed in ``_ESCAPE_DIRECTIONS`` directions; the
-    feasible candidate whose p_C ends nearest the goal wins, or if none is feasible the one
-    with the smallest violation.
+    own tangent half-planes, so linearising there gives a feasible QP. Candidates stand still,
+    or move for the C constrained steps at full or half the limit speed in one of
+    ``_ESCAPE_DIRECTIONS`` directions and then stop; the feasible candidate whose p_C ends
+    nearest the goal wins, or if none is feasible the one with the smallest violation.
     """
     faces, bound = velocity_faces(config)
     angles = 2.0 * math.pi * np.arange(_ESCAPE_DIRECTIONS) / _ESCAPE_DIRECTIONS
@@ -169,9 +169,9 @@ def escape_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
     top_speed = bound / np.max(np.abs(directions @ faces.T), axis=1)
     speeds = np.concatenate([[0.0], top_speed, 0.5 * top_speed])
     velocities = speeds[:, None] * np.concatenate([directions[:1], directions, directions])
-    steps = np.arange(config.horizon + 1) * config.dt
-    guesses = problem.start + steps[None, :, None] * velocities[:, None, :]  # (K, H+1, 2)
     n_steps = problem.clearance.shape[0]
+    moving = np.minimum(np.arange(config.horizon + 1), n_steps) * config.dt
+    guesses = problem.start + moving[None, :, None] * velocities[:, None, :]  # (K, H+1, 2)
     if problem.n_humans == 0:
         return guesses[0]
     points = guesses[:, None, 1 : n_steps + 1]  # (K, 1, C, 2)

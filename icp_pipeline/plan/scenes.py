@@ -46,7 +46,7 @@ def random_crowd_scene(
     max_time: float = 8.0,
     clearance: float = 1.05,
 ) -> CrowdScene:
-    """Draw a crowd state N humans at a random time in [0, max_time] s of a crossing."""
+    """A crowd state with N humans at a random time in [0, max_time] s of a crossing."""
     angle = rng.uniform(0.0, 2.0 * np.pi)
     robot_start = circle_radius * np.array([np.cos(angle), np.sin(angle)])
     robot_goal = -robot_start

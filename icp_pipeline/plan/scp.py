@@ -66,7 +66,9 @@ def run_scp(qp: ConvexSubproblem, problem: Problem, config: MpcConfig, started: 
 
     The first linearisation point is the previous plan when given, else the straight line to
     the goal. If that first QP is infeasible (a line through the crowd, or a previous plan
-    threading a gap too narrow for larger radii), SCP restarts once from the stationary plan.
+    threading a gap too narrow for larger radii), SCP restarts once from
+    ``problem.escape_guess``, a constant-velocity plan clear of the predicted humans when one
+    exists. The iteration cap counts the QPs of both attempts.
 
     Parameters
     ----------

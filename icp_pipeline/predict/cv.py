@@ -32,7 +32,9 @@ class Extrapolation(NamedTuple):
     def positions(self) -> np.ndarray:
         """(B, A, T_pred, 2) constant-velocity positions at t+1..t+T_pred."""
         steps = self.age[..., None] + np.arange(1, T_PRED + 1)  # (B, A, T_pred)
-        return self.anchor[..., None, :] + (steps * TIME_STEP)[..., None] * self.velocity[..., None, :]
+        return (
+            self.anchor[..., None, :] + (steps * TIME_STEP)[..., None] * self.velocity[..., None, :]
+        )
 
 
 def extrapolation(history: np.ndarray, valid: np.ndarray) -> Extrapolation:

@@ -51,8 +51,10 @@ class DataConfig:
 
     def __post_init__(self) -> None:
         if not 1 <= self.min_humans <= self.max_humans:
-            raise ValueError(f"min_humans, max_humans: need 1 <= min <= max, got "
-                             f"{self.min_humans}, {self.max_humans}")  # fmt: skip
+            raise ValueError(
+                f"min_humans, max_humans: need 1 <= min <= max, got "
+                f"{self.min_humans}, {self.max_humans}"
+            )
         if self.steps < 1 or self.stride < 1 or self.batch_episodes < 1:
             raise ValueError("steps, stride, batch_episodes: must be >= 1")
         if not 1 <= self.min_history <= T_OBS:
@@ -78,7 +80,9 @@ class Recording:
     behaviour: np.ndarray
 
 
-def simulate(n_humans: int, n_episodes: int, rng: np.random.Generator, config: DataConfig) -> Recording:
+def simulate(
+    n_humans: int, n_episodes: int, rng: np.random.Generator, config: DataConfig
+) -> Recording:
     """Simulate and record ``n_episodes`` episodes of ``n_humans`` humans as one batch."""
     scenarios = [circle_crossing(n_humans, rng) for _ in range(n_episodes)]
     state = from_scenarios(scenarios, CROWD, rng)
@@ -86,7 +90,9 @@ def simulate(n_humans: int, n_episodes: int, rng: np.random.Generator, config: D
     speed = rng.uniform(config.robot_speed_low, config.robot_speed_high, size=n_episodes)
     orca_speed = float(rng.uniform(config.robot_speed_low, config.robot_speed_high))
     halt_start = rng.integers(0, config.steps, size=n_episodes)
-    halt_end = halt_start + rng.integers(config.stop_steps_low, config.stop_steps_high + 1, size=n_episodes)
+    halt_end = halt_start + rng.integers(
+        config.stop_steps_low, config.stop_steps_high + 1, size=n_episodes
+    )
     is_orca = (behaviour == BEHAVIOURS.index("orca"))[:, None]
     frames = config.steps + 1
     robot = np.empty((n_episodes, frames, 2))
@@ -98,10 +104,16 @@ def simulate(n_humans: int, n_episodes: int, rng: np.random.Generator, config: D
             break
         to_goal = state.robot_goal - state.robot_pos
         dist = np.linalg.norm(to_goal, axis=1)
-        straight = to_goal / np.maximum(dist, 1e-9)[:, None] * np.minimum(speed, dist / CROWD.time_step)[:, None]
+        straight = (
+            to_goal
+            / np.maximum(dist, 1e-9)[:, None]
+            * np.minimum(speed, dist / CROWD.time_step)[:, None]
+        )
         halted = (behaviour == BEHAVIOURS.index("stop")) & (halt_start <= t) & (t < halt_end)
         straight[halted] = 0.0
-        command = np.where(is_orca, orca_robot_velocity(state, CROWD, max_speed=orca_speed), straight)
+        command = np.where(
+            is_orca, orca_robot_velocity(state, CROWD, max_speed=orca_speed), straight
+        )
         state = step(state, command, CROWD)
     return Recording(robot, humans, ids, np.full(n_episodes, frames, dtype=np.int64), behaviour)
 
@@ -110,7 +122,9 @@ def split_rng(seed: int, split: str, humans: int, batch: int) -> np.random.Gener
     """The generator of batch ``batch`` of ``split`` (humans = 0: crowd size drawn per batch)."""
     if split not in SPLITS:
         raise ValueError(f"split: {split!r} is not one of {tuple(SPLITS)}")
-    return np.random.default_rng(np.random.SeedSequence([int(seed), SPLITS[split], int(humans), int(batch)]))
+    return np.random.default_rng(
+        np.random.SeedSequence([int(seed), SPLITS[split], int(humans), int(batch)])
+    )
 
 
 def generate(
@@ -129,11 +143,22 @@ def generate(
     parts: dict[int, list[Windows]] = {}
     for batch, first in enumerate(range(0, n_episodes, config.batch_episodes)):
         rng = split_rng(seed, split, 0 if humans is None else humans, batch)
-        n = int(rng.integers(config.min_humans, config.max_humans + 1)) if humans is None else humans
+        n = (
+            int(rng.integers(config.min_humans, config.max_humans + 1))
+            if humans is None
+            else humans
+        )
         rec = simulate(n, min(config.batch_episodes, n_episodes - first), rng, config)
-        win = windows(rec.robot, rec.humans, rec.human_id, rec.n_frames, stride=config.stride,
-                      min_history=config.min_history)  # fmt: skip
+        win = windows(
+            rec.robot,
+            rec.humans,
+            rec.human_id,
+            rec.n_frames,
+            stride=config.stride,
+            min_history=config.min_history,
+        )
         parts.setdefault(n, []).append(win._replace(episode_index=win.episode_index + first))
     return {
-        n: Windows(*(np.concatenate(field) for field in zip(*group))) for n, group in sorted(parts.items())
+        n: Windows(*(np.concatenate(field) for field in zip(*group, strict=True)))
+        for n, group in sorted(parts.items())
     }

@@ -35,8 +35,12 @@ def errors(predictor: Predictor, win: Windows) -> tuple[np.ndarray, np.ndarray]:
 
     Returns ade (M,) and fde (M,) for the M human-windows whose T_pred target steps are valid.
     """
-    pred = np.concatenate([predictor.predict(win.history[k : k + CHUNK], win.valid[k : k + CHUNK])
-                           for k in range(0, len(win.history), CHUNK)])  # fmt: skip
+    pred = np.concatenate(
+        [
+            predictor.predict(win.history[k : k + CHUNK], win.valid[k : k + CHUNK])
+            for k in range(0, len(win.history), CHUNK)
+        ]
+    )
     dist = np.linalg.norm(pred - win.target, axis=-1)  # (W, N, T_pred)
     scored = win.target_valid.all(axis=-1)
     return dist.mean(axis=-1)[scored], dist[..., -1][scored]
@@ -62,11 +66,15 @@ def evaluate(
             row[name] = summary(ade, fde)
             row["human_windows"] = len(ade)
         per_humans[str(n)] = row
-    result = {name: summary(np.concatenate(a), np.concatenate(f)) for name, (a, f) in pooled.items()}
+    result = {
+        name: summary(np.concatenate(a), np.concatenate(f)) for name, (a, f) in pooled.items()
+    }
     if "cv" in result:
         for name in predictors:
             if name != "cv":
-                result[f"ratio_{name}"] = {k: result[name][k] / result["cv"][k] for k in ("ade", "fde")}
+                result[f"ratio_{name}"] = {
+                    k: result[name][k] / result["cv"][k] for k in ("ade", "fde")
+                }
                 for row in per_humans.values():
                     row[f"ratio_{name}"] = {k: row[name][k] / row["cv"][k] for k in ("ade", "fde")}
     result.update(per_humans=per_humans, seed=seed, episodes=episodes, humans=list(humans))
@@ -77,18 +85,24 @@ def parse_humans(text: str) -> list[int]:
     try:
         values = [int(v) for v in text.split(",") if v.strip()]
     except ValueError as err:
-        raise argparse.ArgumentTypeError(f"--humans: expected integers like 5,10,20, got {text!r}") from err
+        raise argparse.ArgumentTypeError(
+            f"--humans: expected integers like 5,10,20, got {text!r}"
+        ) from err
     if not values or min(values) < 1:
         raise argparse.ArgumentTypeError(f"--humans: need positive integers, got {text!r}")
     return values
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m icp_pipeline.predict.evaluate", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m icp_pipeline.predict.evaluate", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--seed", type=int, required=True)
     parser.add_argument("--episodes", type=int, required=True, help="episodes per crowd size")
     parser.add_argument("--humans", type=parse_humans, default=[5, 10, 20])
-    parser.add_argument("--checkpoint", default=None, help="transformer checkpoint (default: shipped)")
+    parser.add_argument(
+        "--checkpoint", default=None, help="transformer checkpoint (default: shipped)"
+    )
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args(argv)
     if args.episodes < 1:
@@ -99,14 +113,20 @@ def main(argv: Sequence[str] | None = None) -> None:
         "transformer": TransformerPredictor.from_checkpoint(args.checkpoint),
     }
     result = evaluate(predictors, args.seed, args.episodes, args.humans)
-    print(f"{'humans':>6} {'windows':>8} {'cv ADE':>8} {'cv FDE':>8} {'tf ADE':>8} {'tf FDE':>8} "
-          f"{'ADE ratio':>9} {'FDE ratio':>9}")  # fmt: skip
+    print(
+        f"{'humans':>6} {'windows':>8} {'cv ADE':>8} {'cv FDE':>8} {'tf ADE':>8} {'tf FDE':>8} "
+        f"{'ADE ratio':>9} {'FDE ratio':>9}"
+    )
     rows = [(k, r) for k, r in result["per_humans"].items()] + [("all", result)]
     for key, r in rows:
-        n_win = r.get("human_windows", sum(v["human_windows"] for v in result["per_humans"].values()))
-        print(f"{key:>6} {n_win:>8} {r['cv']['ade']:8.4f} {r['cv']['fde']:8.4f} "
-              f"{r['transformer']['ade']:8.4f} {r['transformer']['fde']:8.4f} "
-              f"{r['ratio_transformer']['ade']:9.3f} {r['ratio_transformer']['fde']:9.3f}")  # fmt: skip
+        n_win = r.get(
+            "human_windows", sum(v["human_windows"] for v in result["per_humans"].values())
+        )
+        print(
+            f"{key:>6} {n_win:>8} {r['cv']['ade']:8.4f} {r['cv']['fde']:8.4f} "
+            f"{r['transformer']['ade']:8.4f} {r['transformer']['fde']:8.4f} "
+            f"{r['ratio_transformer']['ade']:9.3f} {r['ratio_transformer']['fde']:9.3f}"
+        )
     print(json.dumps(result))
 
 

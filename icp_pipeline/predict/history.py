@@ -29,8 +29,7 @@ class Windows(NamedTuple):
 
     history (W, 1+N, T_obs, 2) float64, agent 0 the robot; valid (W, 1+N, T_obs) bool;
     target (W, N, T_pred, 2) float64 true human positions; target_valid (W, N, T_pred) bool;
-    episode_index (W,) int64 episode of each window; start (W,) int64 first observed frame
-    (negative when the window is padded at the front).
+    episode_index (W,) int64 episode of each window.
     """
 
     history: np.ndarray
@@ -38,7 +37,6 @@ class Windows(NamedTuple):
     target: np.ndarray
     target_valid: np.ndarray
     episode_index: np.ndarray
-    start: np.ndarray
 
 
 def _same_identity(human_id: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -68,10 +66,14 @@ def history_from_frames(
     if pos.ndim != 3 or pos.shape[0] < 1 or pos.shape[2] != 2:
         raise ValueError(f"positions: expected shape (T, 1+N, 2), got {pos.shape}")
     if ids.shape != (pos.shape[0], pos.shape[1] - 1):
-        raise ValueError(f"human_id: expected shape {(pos.shape[0], pos.shape[1] - 1)}, got {ids.shape}")
+        raise ValueError(
+            f"human_id: expected shape {(pos.shape[0], pos.shape[1] - 1)}, got {ids.shape}"
+        )
     fv = np.ones(pos.shape[0], dtype=bool) if frame_valid is None else np.asarray(frame_valid)
     if fv.shape != (pos.shape[0],) or fv.dtype != np.bool_:
-        raise ValueError(f"frame_valid: expected bool of shape ({pos.shape[0]},), got {fv.shape} {fv.dtype}")
+        raise ValueError(
+            f"frame_valid: expected bool of shape ({pos.shape[0]},), got {fv.shape} {fv.dtype}"
+        )
     t = int(fv.sum()) - 1
     if t < 0 or not np.all(fv[: t + 1]):
         raise ValueError("frame_valid: must mark a non-empty prefix of the frames")
@@ -102,7 +104,8 @@ def windows(
     ``min_history`` < T_obs the first windows are padded at the front (early in an episode, with
     at least ``min_history`` observed frames). The default T_obs gives ICP's windows (SPEC §4:
     14 windows of a 50-frame episode at stride 3).
-    Returns ``Windows`` with W windows ordered by episode, then start frame.
+    Returns ``Windows`` with W windows ordered by episode, then start frame (window k of an
+    episode starts at frame -(T_obs - min_history) + k·stride).
     """
     robot = np.asarray(robot, dtype=np.float64)
     humans = np.asarray(humans, dtype=np.float64)
@@ -149,5 +152,4 @@ def windows(
         target=target,
         target_valid=target_valid,
         episode_index=episode_index.astype(np.int64),
-        start=tt.astype(np.int64),
     )

@@ -17,7 +17,7 @@ import argparse
 import json
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -47,7 +47,7 @@ class TrainConfig:
 
     learning_rate: float = 3e-3
     weight_decay: float = 1e-4
-    batch_agents: int = 6144
+    batch_agents: int = 1024
     grad_clip: float = 1.0
     warmup_fraction: float = 0.05
 
@@ -68,7 +68,11 @@ class Bucket:
     mask: torch.Tensor
 
     def batch(self, index: torch.Tensor) -> tuple[ModelInput, torch.Tensor, torch.Tensor]:
-        return (ModelInput(*(t[index] for t in self.inputs)), self.residual[index], self.mask[index])
+        return (
+            ModelInput(*(t[index] for t in self.inputs)),
+            self.residual[index],
+            self.mask[index],
+        )
 
 
 def to_bucket(win: Windows) -> Bucket:
@@ -77,8 +81,13 @@ def to_bucket(win: Windows) -> Bucket:
     return Bucket(inputs, torch.from_numpy(residual), torch.from_numpy(win.target_valid))
 
 
-def masked_distance(offsets: torch.Tensor, residual: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    """Mean Euclidean error over valid entries; offsets, residual (W, N, T_pred, 2), mask (W, N, T_pred)."""
+def masked_distance(
+    offsets: torch.Tensor, residual: torch.Tensor, mask: torch.Tensor
+) -> torch.Tensor:
+    """Mean Euclidean error over valid entries.
+
+    offsets, residual: (W, N, T_pred, 2); mask: (W, N, T_pred) bool.
+    """
     dist = ((offsets - residual).square().sum(-1) + 1e-8).sqrt()
     return (dist * mask).sum() / mask.sum().clamp_min(1)
 
@@ -87,9 +96,14 @@ def validate(model: InteractionTransformer, val: dict[int, Windows]) -> dict[str
     """Pooled ADE/FDE of the model and of constant velocity on validation windows."""
     model.eval()
     out = {}
-    for name, predictor in (("cv", ConstantVelocity()), ("transformer", TransformerPredictor(model))):
+    for name, predictor in (
+        ("cv", ConstantVelocity()),
+        ("transformer", TransformerPredictor(model)),
+    ):
         parts = [errors(predictor, win) for win in val.values()]
-        out[name] = summary(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+        out[name] = summary(
+            np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+        )
     return out
 
 
@@ -98,12 +112,18 @@ def train(
     episodes: int,
     epochs: int,
     out: Path,
-    model_config: ModelConfig = ModelConfig(),
-    config: TrainConfig = TrainConfig(),
-    data: DataConfig = DataConfig(),
-    log=print,
+    model_config: ModelConfig | None = None,
+    config: TrainConfig | None = None,
+    data: DataConfig | None = None,
+    log: Callable[[str], object] = print,
 ) -> dict:
-    """Train, write ``out/transformer.pt`` and ``out/transformer.json``; return the card."""
+    """Train, write ``out/transformer.pt`` and ``out/transformer.json``; return the card.
+
+    None configs mean the defaults; ``log`` receives one progress line per stage and epoch.
+    """
+    model_config = model_config or ModelConfig()
+    config = config or TrainConfig()
+    data = data or DataConfig()
     if episodes < 1 or epochs < 1:
         raise ValueError(f"episodes, epochs: must be >= 1, got {episodes}, {epochs}")
     start = time.perf_counter()
@@ -114,19 +134,25 @@ def train(
     buckets = {n: to_bucket(w) for n, w in train_windows.items()}
     data_time = time.perf_counter() - start
     n_windows = sum(len(w.history) for w in train_windows.values())
-    log(f"data: {episodes} train episodes -> {n_windows} windows, {val_episodes} validation episodes, "
-        f"{data_time:.1f} s")  # fmt: skip
+    log(
+        f"data: {episodes} train episodes -> {n_windows} windows, "
+        f"{val_episodes} validation episodes, {data_time:.1f} s"
+    )
 
     init_seed = int(np.random.SeedSequence([seed, INIT_TAG]).generate_state(1)[0])
     generator = torch.Generator().manual_seed(init_seed)
     model = InteractionTransformer(model_config, generator)
     sizes = {n: max(1, config.batch_agents // (n + 1)) for n in buckets}
     per_epoch = sum(math.ceil(len(b.mask) / sizes[n]) for n, b in buckets.items())
-    optimiser = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    optimiser = torch.optim.AdamW(
+        model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
+    )
     schedule = torch.optim.lr_scheduler.OneCycleLR(
-        optimiser, max_lr=config.learning_rate, total_steps=epochs * per_epoch,
+        optimiser,
+        max_lr=config.learning_rate,
+        total_steps=epochs * per_epoch,
         pct_start=max(config.warmup_fraction, 1.0 / (epochs * per_epoch)),
-    )  # fmt: skip
+    )
     best: tuple[float, int, dict, dict] | None = None
     history = []
     for epoch in range(epochs):
@@ -149,10 +175,12 @@ def train(
             count += len(idx)
         metrics = validate(model, val_windows)
         history.append({"epoch": epoch + 1, "train_loss": total / count, **metrics})
-        log(f"epoch {epoch + 1}/{epochs}: train {total / count:.4f}, validation ADE "
+        log(
+            f"epoch {epoch + 1}/{epochs}: train {total / count:.4f}, validation ADE "
             f"{metrics['transformer']['ade']:.4f} FDE {metrics['transformer']['fde']:.4f} "
             f"(cv {metrics['cv']['ade']:.4f} {metrics['cv']['fde']:.4f}), "
-            f"{time.perf_counter() - start:.0f} s")  # fmt: skip
+            f"{time.perf_counter() - start:.0f} s"
+        )
         if best is None or metrics["transformer"]["ade"] < best[0]:
             state = {k: v.detach().clone() for k, v in model.state_dict().items()}
             best = (metrics["transformer"]["ade"], epoch + 1, state, metrics)
@@ -175,8 +203,12 @@ def train(
             "generation_seconds": round(data_time, 1),
         },
         "model": {**asdict(model_config), "parameters": sum(p.numel() for p in model.parameters())},
-        "training": {**asdict(config), "epochs": epochs, "best_epoch": best[1],
-                     "init_seed_stream": f"SeedSequence([{seed}, {INIT_TAG}])"},  # fmt: skip
+        "training": {
+            **asdict(config),
+            "epochs": epochs,
+            "best_epoch": best[1],
+            "init_seed_stream": f"SeedSequence([{seed}, {INIT_TAG}])",
+        },
         "validation": {
             **metrics,
             "ratio": {k: metrics["transformer"][k] / metrics["cv"][k] for k in ("ade", "fde")},
@@ -191,19 +223,27 @@ def train(
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m icp_pipeline.predict.train", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m icp_pipeline.predict.train", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--episodes", type=int, default=6400, help="training episodes")
-    parser.add_argument("--epochs", type=int, default=12)
+    parser.add_argument("--epochs", type=int, default=16)
     parser.add_argument("--out", type=Path, default=Path("runs/predictor"))
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 is deterministic and steady)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (1 is deterministic and steady)"
+    )
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.epochs < 1:
         parser.error("--episodes, --epochs: must be >= 1")
     torch.set_num_threads(args.threads)
     card = train(args.seed, args.episodes, args.epochs, args.out)
-    print(json.dumps({"out": str(args.out), "validation": card["validation"],
-                      "training_seconds": card["training_seconds"]}))  # fmt: skip
+    summary_line = {
+        "out": str(args.out),
+        "validation": card["validation"],
+        "training_seconds": card["training_seconds"],
+    }
+    print(json.dumps(summary_line))
 
 
 if __name__ == "__main__":

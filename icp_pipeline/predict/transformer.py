@@ -1,16 +1,19 @@
 """The learned interaction-aware predictor (SPEC §2 ``transformer``).
 
 Per agent, an MLP encodes the observed motion relative to the agent's last valid position (the
-5 relative positions, their validity and the constant-velocity estimate); attention layers across
-the agents of a scene (robot included, as agent 0 with a learned type embedding) mix the
-encodings, with attention biases from relative-geometry features of each pair (relative position
-and velocity at t, distance, closing speed, closest approach) and values that carry the others'
-relative positions and velocities; agents with no valid frame are masked out as keys. A decoder predicts each human's T_pred displacements as offsets from its
-constant-velocity extrapolation (``cv.extrapolation``). The model is translation invariant and
-computes in float32; the predictor interface is float64 numpy.
+5 relative positions, their validity, the constant-velocity estimate and a robot flag). Attention
+across the agents of a scene (robot included as agent 0; agents with no valid frame masked out as
+keys) takes its weights from an MLP of rotation-invariant pair geometry at t (distance, relative
+and closing speeds, closest approach at constant velocities: what ORCA reacts to), one set per
+head and layer, computed once with matmuls over the agent axis. The first aggregation returns
+each head's attention-weighted relative position and velocity of the others; two residual layers
+then mix the agents' encodings with the same weights. A decoder predicts each human's T_pred
+displacements as offsets from its constant-velocity extrapolation (``cv.extrapolation``). The
+model is translation invariant and computes in float32; the predictor interface is float64
+numpy. One batched call serves every window of an ICP iteration.
 
 Shapes: ``B`` scenes, ``A`` = 1+N agents, ``N`` humans, ``T_obs``, ``T_pred``, ``D`` width,
-``E`` edge width, ``H`` heads.
+``E`` pair hidden width, ``H`` heads per layer, ``L`` layers, ``F`` pair features.
 """
 
 from __future__ import annotations
@@ -57,8 +60,9 @@ class ModelInput(NamedTuple):
     """Model input, float32 unless said otherwise.
 
     motion (B, A, 3·T_obs+3): positions relative to the anchor (0 where invalid), validity, the
-    constant-velocity estimate in m/s and a robot flag; current (B, A, 2) constant-velocity position at t
-    relative to the robot's; velocity (B, A, 2) m/s; present (B, A) bool agents with a valid frame.
+    constant-velocity estimate in m/s and a robot flag; current (B, A, 2) constant-velocity
+    position at t relative to the robot's (zeros for absent agents); velocity (B, A, 2) m/s;
+    present (B, A) bool agents with a valid frame.
     """
 
     motion: torch.Tensor
@@ -80,14 +84,18 @@ def model_input(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np.
     robot = np.zeros((bsz, n_agents, 1))
     robot[:, 0] = 1.0
     motion = np.concatenate(
-        [rel.reshape(bsz, n_agents, 2 * T_OBS), valid, ex.velocity, robot], axis=-1, dtype=np.float32
+        [rel.reshape(bsz, n_agents, 2 * T_OBS), valid, ex.velocity, robot],
+        axis=-1,
+        dtype=np.float32,
     )
+    present = ex.n_valid > 0
     now = ex.anchor + (ex.age * TIME_STEP)[..., None] * ex.velocity
+    current = np.where(present[..., None], now - now[:, :1], 0.0)  # absent agents carry zeros
     inputs = ModelInput(
         motion=torch.from_numpy(motion),
-        current=torch.from_numpy((now - now[:, :1]).astype(np.float32)),
+        current=torch.from_numpy(current.astype(np.float32)),
         velocity=torch.from_numpy(ex.velocity.astype(np.float32)),
-        present=torch.from_numpy(ex.n_valid > 0),
+        present=torch.from_numpy(present),
     )
     return inputs, ex.positions()[:, 1:]
 
@@ -129,8 +137,17 @@ def pair_features(current: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor
     robot = torch.zeros_like(dist)
     robot[:, :, 0] = 1.0
     return torch.stack(
-        [dist * 0.25, speed2.sqrt(), -dp_dv * inv, toward_i * inv, -toward_j * inv, t_min * 0.2,
-         d_min * 0.25, robot, torch.ones_like(dist)]  # fmt: skip
+        [
+            dist * 0.25,
+            speed2.sqrt(),
+            -dp_dv * inv,
+            toward_i * inv,
+            -toward_j * inv,
+            t_min * 0.2,
+            d_min * 0.25,
+            robot,
+            torch.ones_like(dist),
+        ]
     )
 
 
@@ -189,7 +206,9 @@ class InteractionTransformer(nn.Module):
             self.decoder[-1].weight.zero_()
             self.decoder[-1].bias.zero_()
 
-    def attention(self, current: torch.Tensor, velocity: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+    def attention(
+        self, current: torch.Tensor, velocity: torch.Tensor, present: torch.Tensor
+    ) -> torch.Tensor:
         """Attention weights (B, H·L, A, A) of query i on key j; masked keys (absent agents other
         than i itself) get exactly 0. current, velocity (B, A, 2); present (B, A) bool."""
         bsz, n_agents = present.shape

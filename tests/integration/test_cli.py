@@ -88,3 +88,22 @@ def test_unknown_group_option_gets_hydras_message(tmp_path):
     out = cli("method=teleport", f"hydra.run.dir={tmp_path / 'job'}")
     assert out.returncode != 0
     assert "Could not find 'method/teleport'" in out.stderr
+
+
+def test_installed_wheel_ships_its_configs(tmp_path):
+    wheel_dir, target, work = tmp_path / "wheel", tmp_path / "site", tmp_path / "work"
+    work.mkdir()
+    pip = [sys.executable, "-m", "pip", "--quiet", "--disable-pip-version-check"]
+    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", str(REPO_ROOT), "-w",
+                    str(wheel_dir)], check=True, timeout=300, capture_output=True)  # fmt: skip
+    wheel = next(wheel_dir.glob("icp_pipeline-*.whl"))
+    subprocess.run([*pip, "install", "--no-deps", "--target", str(target), str(wheel)], check=True,
+                   timeout=300, capture_output=True)  # fmt: skip
+    import os
+
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    out = subprocess.run([sys.executable, "-m", "icp_pipeline", *FAST, "cases=1", "record=none"],
+                         cwd=work, env=env, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "cr" in out.stdout
+    assert list((work / "runs" / "default").glob("icp_*/cases.parquet"))

@@ -194,6 +194,34 @@ def test_osqp_matches_cvxpy(limit: str) -> None:
     assert compared >= 3
 
 
+def test_warm_start_duals_change_speed_not_result(
+    config: MpcConfig, osqp_planner: ScpOsqpPlanner
+) -> None:
+    start, goal, predictions, radii = random_problem(np.random.default_rng(21), 10, config)
+    nominal = osqp_planner.solve(start, goal, predictions, np.zeros(T_PRED))
+    assert nominal.status == "solved" and nominal.duals is not None
+    without = Plan(*(getattr(nominal, f) for f in ("status", "positions", "velocities")), 0, 1, 0)
+    warm = osqp_planner.solve(start, goal, predictions, radii, previous=nominal)
+    cold_duals = osqp_planner.solve(start, goal, predictions, radii, previous=without)
+    assert warm.status == cold_duals.status == "solved"
+    np.testing.assert_allclose(warm.positions, cold_duals.positions, atol=1e-5)
+
+
+def test_solves_print_nothing(
+    config: MpcConfig, osqp_planner: ScpOsqpPlanner, capfd: pytest.CaptureFixture[str]
+) -> None:
+    # OSQP 1.1's polishing writes to the C-level stdout when no constraint is active.
+    nobody = np.zeros((0, T_PRED, 2))
+    osqp_planner.solve(np.zeros(2), np.array([0.3, 0.2]), nobody, np.zeros(T_PRED))
+    far = np.full((2, T_PRED, 2), 50.0)
+    osqp_planner.solve(np.zeros(2), np.array([0.3, 0.2]), far, np.zeros(T_PRED))
+    rng = np.random.default_rng(4)
+    for n_humans in (5, 10):
+        problem = random_problem(rng, n_humans, config)
+        osqp_planner.solve(*problem, previous=osqp_planner.solve(*problem))
+    assert capfd.readouterr() == ("", "")
+
+
 @pytest.mark.parametrize("planner_type", [ScpOsqpPlanner, CvxpyPlanner])
 def test_human_on_the_next_positions_is_infeasible(
     config: MpcConfig, planner_type: type[ScpOsqpPlanner] | type[CvxpyPlanner]

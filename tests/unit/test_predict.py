@@ -1,0 +1,262 @@
+import numpy as np
+import pytest
+import torch
+
+from icp_pipeline.predict import (
+    T_OBS,
+    T_PRED,
+    TIME_STEP,
+    ConstantVelocity,
+    InteractionTransformer,
+    ModelConfig,
+    Predictor,
+    TransformerPredictor,
+    history_from_frames,
+    load_checkpoint,
+    save_checkpoint,
+    windows,
+)
+
+
+def straight_scene(b=3, n=4, seed=0):
+    """B scenes of 1+N agents moving on straight lines: history (B, 1+N, 5, 2), velocities."""
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-5, 5, size=(b, 1 + n, 1, 2))
+    vel = rng.uniform(-1.5, 1.5, size=(b, 1 + n, 1, 2))
+    t = (np.arange(T_OBS) * TIME_STEP)[None, None, :, None]
+    return start + vel * t, vel
+
+
+@pytest.fixture(scope="module")
+def model():
+    return InteractionTransformer(ModelConfig(), torch.Generator().manual_seed(3))
+
+
+@pytest.fixture(scope="module")
+def perturbed_model():
+    """The model with a non-zero decoder so that offsets depend on the input."""
+    m = InteractionTransformer(ModelConfig(), torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        m.decoder[-1].weight.uniform_(-0.3, 0.3, generator=torch.Generator().manual_seed(4))
+    return m
+
+
+def test_cv_exact_on_straight_lines():
+    history, vel = straight_scene()
+    valid = np.ones(history.shape[:3], dtype=bool)
+    pred = ConstantVelocity().predict(history, valid)
+    assert pred.shape == (3, 4, T_PRED, 2) and pred.dtype == np.float64
+    tau = (np.arange(1, T_PRED + 1) * TIME_STEP)[None, None, :, None]
+    np.testing.assert_allclose(pred, history[:, 1:, -1:] + vel[:, 1:] * tau, atol=1e-12)
+
+
+def test_cv_uses_last_two_valid_frames_and_degenerate_cases():
+    history, vel = straight_scene(b=1, n=3)
+    valid = np.ones(history.shape[:3], dtype=bool)
+    valid[0, 1, [1, 3]] = False  # gap: frames 2 and 4 valid, still exact
+    valid[0, 2, :4] = False  # one valid frame: constant position
+    valid[0, 3] = False  # none valid: constant at the last given position
+    history[0, 3, :, :] = np.nan
+    history[0, 3, -1] = (1.0, 2.0)
+    pred = ConstantVelocity().predict(history, valid)
+    tau = (np.arange(1, T_PRED + 1) * TIME_STEP)[:, None]
+    np.testing.assert_allclose(pred[0, 0], history[0, 1, -1] + vel[0, 1, 0] * tau, atol=1e-12)
+    np.testing.assert_allclose(pred[0, 1], np.repeat(history[0, 2, -1:], T_PRED, axis=0))
+    np.testing.assert_allclose(pred[0, 2], np.repeat([[1.0, 2.0]], T_PRED, axis=0))
+
+
+def test_predictors_satisfy_protocol(model):
+    assert isinstance(ConstantVelocity(), Predictor)
+    assert isinstance(TransformerPredictor(model), Predictor)
+
+
+@pytest.mark.parametrize("make", [lambda m: ConstantVelocity(), lambda m: TransformerPredictor(m)])
+def test_input_validation_names_the_argument(make, model):
+    predictor = make(model)
+    history, _ = straight_scene(b=2, n=2)
+    valid = np.ones(history.shape[:3], dtype=bool)
+    with pytest.raises(ValueError, match="history"):
+        predictor.predict(history[:, :, :4], valid[:, :, :4])
+    with pytest.raises(ValueError, match="valid"):
+        predictor.predict(history, valid[:, :2])
+    with pytest.raises(ValueError, match="valid"):
+        predictor.predict(history, valid.astype(np.int64))
+    bad = history.copy()
+    bad[0, 1, 2, 0] = np.inf
+    with pytest.raises(ValueError, match="history"):
+        predictor.predict(bad, valid)
+    with pytest.raises(ValueError, match="history"):
+        predictor.predict(history.astype(str), valid)
+    bad_valid = valid.copy()
+    bad_valid[0, 1, 2] = False  # the non-finite entry is not valid: accepted
+    assert np.all(np.isfinite(predictor.predict(bad, bad_valid)))
+
+
+def test_transformer_shapes_finite_on_short_and_invalid_histories(perturbed_model):
+    history, _ = straight_scene(b=4, n=5)
+    valid = np.ones(history.shape[:3], dtype=bool)
+    valid[0, :, :4] = False  # first frame of an episode
+    valid[1, 2:, :2] = False  # short histories
+    valid[2, 3] = False  # an absent human
+    history[2, 3] = np.nan
+    valid[3] = False  # nothing valid at all
+    history[3] = np.nan
+    pred = TransformerPredictor(perturbed_model).predict(history, valid)
+    assert pred.shape == (4, 5, T_PRED, 2) and pred.dtype == np.float64
+    assert np.all(np.isfinite(pred))
+    empty = TransformerPredictor(perturbed_model).predict(history[:, :1], valid[:, :1])
+    assert empty.shape == (4, 0, T_PRED, 2)
+
+
+def test_masked_entries_do_not_influence_predictions(perturbed_model):
+    predictor = TransformerPredictor(perturbed_model)
+    history, _ = straight_scene(b=2, n=5, seed=1)
+    valid = np.ones(history.shape[:3], dtype=bool)
+    valid[:, 2] = False  # human 2 (agent 2) fully masked
+    valid[:, 4, :3] = False  # human 4 partly masked
+    base = predictor.predict(history, valid)
+    changed = history.copy()
+    changed[:, 2] += np.random.default_rng(0).normal(size=changed[:, 2].shape) * 3.0
+    changed[:, 4, :3] = -100.0
+    out = predictor.predict(changed, valid)
+    others = [0, 2, 3, 4]  # humans other than the masked one (agent 2 = human 1)
+    np.testing.assert_array_equal(out[:, others], base[:, others])
+    # the masked human's own prediction is its constant position, not something learned from noise
+    assert np.all(np.isfinite(out))
+    # an unmasked change does move the others (the model is interaction-aware)
+    moved = history.copy()
+    moved[:, 3] += 0.5
+    assert not np.allclose(predictor.predict(moved, valid)[:, 0], base[:, 0])
+
+
+def test_transformer_is_deterministic_and_translation_invariant(perturbed_model):
+    predictor = TransformerPredictor(perturbed_model)
+    history, _ = straight_scene(b=3, n=4, seed=2)
+    valid = np.ones(history.shape[:3], dtype=bool)
+    a, b = predictor.predict(history, valid), predictor.predict(history, valid)
+    np.testing.assert_array_equal(a, b)
+    shifted = predictor.predict(history + np.array([3.0, -2.0]), valid)
+    np.testing.assert_allclose(shifted - np.array([3.0, -2.0]), a, atol=1e-5)
+
+
+def test_untrained_model_predicts_constant_velocity(model):
+    history, _ = straight_scene(b=2, n=3, seed=4)
+    valid = np.ones(history.shape[:3], dtype=bool)
+    np.testing.assert_allclose(
+        TransformerPredictor(model).predict(history, valid),
+        ConstantVelocity().predict(history, valid),
+        atol=1e-12,
+    )
+
+
+def test_checkpoint_round_trip(tmp_path, perturbed_model):
+    path = tmp_path / "m.pt"
+    save_checkpoint(perturbed_model, path)
+    loaded = TransformerPredictor.from_checkpoint(path)
+    history, _ = straight_scene(b=2, n=3, seed=5)
+    valid = np.ones(history.shape[:3], dtype=bool)
+    np.testing.assert_array_equal(
+        loaded.predict(history, valid),
+        TransformerPredictor(perturbed_model).predict(history, valid),
+    )
+    assert isinstance(torch.load(path, weights_only=True), dict)
+
+
+def test_missing_or_corrupt_checkpoint_is_a_clear_error(tmp_path, model):
+    with pytest.raises(FileNotFoundError, match="nope.pt"):
+        load_checkpoint(tmp_path / "nope.pt")
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"not a checkpoint at all")
+    with pytest.raises(ValueError, match="garbage.pt"):
+        load_checkpoint(garbage)
+    save_checkpoint(model, tmp_path / "good.pt")
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes((tmp_path / "good.pt").read_bytes()[:500])
+    with pytest.raises(ValueError, match="truncated.pt"):
+        load_checkpoint(truncated)
+    other = tmp_path / "other.pt"
+    torch.save({"state_dict": {}}, other)
+    with pytest.raises(ValueError, match="other.pt"):
+        load_checkpoint(other)
+    broken = tmp_path / "broken.pt"
+    payload = torch.load(tmp_path / "good.pt", weights_only=True)
+    payload["state_dict"].pop("decoder.0.weight")
+    torch.save(payload, broken)
+    with pytest.raises(ValueError, match="broken.pt"):
+        load_checkpoint(broken)
+
+
+def test_shipped_checkpoint_loads():
+    predictor = TransformerPredictor.from_checkpoint()
+    history, _ = straight_scene(b=1, n=10)
+    pred = predictor.predict(history, np.ones(history.shape[:3], dtype=bool))
+    assert pred.shape == (1, 10, T_PRED, 2) and np.all(np.isfinite(pred))
+
+
+def test_history_from_frames_pads_and_invalidates_before_id_change():
+    t, n = 3, 2
+    positions = np.arange(t * (1 + n) * 2, dtype=float).reshape(t, 1 + n, 2)
+    ids = np.array([[0, 1], [0, 5], [0, 5]])  # human 1 gets a new id at frame 1
+    history, valid = history_from_frames(positions, ids)
+    assert history.shape == (1 + n, T_OBS, 2) and valid.shape == (1 + n, T_OBS)
+    np.testing.assert_array_equal(valid[0], [False, False, True, True, True])
+    np.testing.assert_array_equal(valid[1], [False, False, True, True, True])
+    np.testing.assert_array_equal(valid[2], [False, False, False, True, True])
+    np.testing.assert_array_equal(history[:, 2:], positions.transpose(1, 0, 2))
+    # a recorded prefix: the window ends at the last recorded frame
+    frame_valid = np.array([True, True, False])
+    history2, valid2 = history_from_frames(positions, ids, frame_valid)
+    np.testing.assert_array_equal(history2[:, -2:], positions[:2].transpose(1, 0, 2))
+    np.testing.assert_array_equal(valid2[2], [False, False, False, False, True])
+    with pytest.raises(ValueError, match="frame_valid"):
+        history_from_frames(positions, ids, np.array([True, False, True]))
+    with pytest.raises(ValueError, match="human_id"):
+        history_from_frames(positions, ids[:, :1])
+
+
+def test_windows_on_a_hand_built_case():
+    b, t, n = 2, 14, 2
+    robot = np.zeros((b, t, 2))
+    robot[..., 0] = np.arange(t)
+    humans = np.zeros((b, t, n, 2))
+    humans[..., 1] = np.arange(t)[None, :, None] + 100 * np.arange(n)
+    ids = np.zeros((b, t, n), dtype=np.int64)
+    ids[:, :, 1] = 1
+    ids[0, 6:, 0] = 7  # human 0 of episode 0 changes identity at frame 6
+    ids[1, 8:, 1] = 9  # human 1 of episode 1 at frame 8
+    n_frames = np.array([14, 12])
+    w = windows(robot, humans, ids, n_frames, stride=3)
+    # episode 0: starts 0, 3 (need tt + 10 <= 14); episode 1: start 0 (tt + 10 <= 12)
+    np.testing.assert_array_equal(w.episode_index, [0, 0, 1])
+    assert len(w) == 5  # history, valid, target, target_valid, episode_index
+    assert w.history.shape == (3, 1 + n, T_OBS, 2) and w.target.shape == (3, n, T_PRED, 2)
+    np.testing.assert_array_equal(w.history[1, 0, :, 0], np.arange(3, 8))
+    np.testing.assert_array_equal(w.target[1, 1, :, 1], np.arange(8, 13) + 100)
+    # window 0 of episode 0 (frames 0..9): human 0 observed through frame 4, id changes at 6
+    np.testing.assert_array_equal(w.valid[0, 1], [True] * 5)
+    np.testing.assert_array_equal(w.target_valid[0, 0], [True, False, False, False, False])
+    # window 1 (frames 3..12): observed 3..7, change at 6 -> frames 3..5 invalid before it
+    np.testing.assert_array_equal(w.valid[1, 1], [False, False, False, True, True])
+    assert w.target_valid[1, 0].all()
+    # episode 1: human 1 changes at frame 8 (target step 4 of window 0 onward)
+    np.testing.assert_array_equal(w.target_valid[2, 1], [True, True, True, False, False])
+    assert w.valid.all(axis=-1)[:, 0].all() and w.target_valid[:, 1][:2].all()
+
+
+def test_windows_counts_and_front_padding():
+    b, t, n = 1, 50, 3
+    robot = np.random.default_rng(0).normal(size=(b, t, 2))
+    humans = np.random.default_rng(1).normal(size=(b, t, n, 2))
+    ids = np.zeros((b, t, n), dtype=np.int64)
+    w = windows(robot, humans, ids, np.array([50]), stride=3)
+    assert len(w.history) == 14  # SPEC §4: a full 49-step episode gives 14 windows
+    np.testing.assert_array_equal(w.history[-1, 0], robot[0, 39:44])
+    padded = windows(robot, humans, ids, np.array([50]), stride=1, min_history=2)
+    assert len(padded.history) == 41 + 3  # three padded windows start at frames -3, -2, -1
+    np.testing.assert_array_equal(padded.valid[0, 0], [False, False, False, True, True])
+    np.testing.assert_array_equal(padded.history[0, 1, -2:], humans[0, :2, 0])
+    assert padded.target_valid[0].all()
+    with pytest.raises(ValueError, match="n_frames"):
+        windows(robot, humans, ids, np.array([51]))
+    with pytest.raises(ValueError, match="humans"):
+        windows(robot, humans[:, :10], ids, np.array([50]))
