@@ -36,17 +36,35 @@ def main() -> None:
             repeat=2000,
         )
         target = TARGET_US.get((b, m))
-        rows.append([f"orca_velocities B={b} M={m}", us, target or "-",
-                     f"{us / target:.2f}" if target else "-"])  # fmt: skip
+        rows.append(
+            [
+                f"orca_velocities B={b} M={m}",
+                us,
+                target or "-",
+                f"{us / target:.2f}" if target else "-",
+            ]
+        )
 
     cfg = CrowdConfig()
     state = from_scenarios([circle_crossing(10, case_rng(0, k)) for k in range(8)], cfg)
     zero = np.zeros((8, 2))
-    rows.append(["crowd step B=8 N=10", 1e6 * median_time(lambda: step(state, zero, cfg), repeat=2000),
-                 "-", "-"])  # fmt: skip
+    rows.append(
+        [
+            "crowd step B=8 N=10",
+            1e6 * median_time(lambda: step(state, zero, cfg), repeat=2000),
+            "-",
+            "-",
+        ]
+    )
     path = np.linspace(state.robot_pos[0], state.robot_goal[0], 50)
-    rows.append(["calibration rollout B=8 N=10, 49 steps",
-                 1e6 * median_time(lambda: rollout(state, path, cfg), repeat=200), "-", "-"])  # fmt: skip
+    rows.append(
+        [
+            "calibration rollout B=8 N=10, 49 steps",
+            1e6 * median_time(lambda: rollout(state, path, cfg), repeat=200),
+            "-",
+            "-",
+        ]
+    )
     print_table(["what", "median µs", "target µs", "ratio"], rows)
 
 

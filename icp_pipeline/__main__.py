@@ -18,7 +18,9 @@ from icp_pipeline.pipeline import format_table, run_job
 
 _SOURCE_CONF = Path(__file__).resolve().parents[1] / "conf"
 # A source checkout (or editable install) reads the top-level conf/; a wheel ships it inside.
-CONFIG_PATH = str(_SOURCE_CONF) if (_SOURCE_CONF / "config.yaml").is_file() else "pkg://icp_pipeline.conf"
+CONFIG_PATH = (
+    str(_SOURCE_CONF) if (_SOURCE_CONF / "config.yaml").is_file() else "pkg://icp_pipeline.conf"
+)
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
@@ -27,9 +29,13 @@ def main(cfg: DictConfig) -> None:
     job_dir = Path(HydraConfig.get().runtime.output_dir)
     print(f"job folder: {job_dir}")
     try:
-        cases = run_job(plain, job_dir, progress=(lambda xs: tqdm(xs, desc=plain["run_name"],
-                                                                   unit="case"))
-                        if plain["progress"] else None)  # fmt: skip
+        cases = run_job(
+            plain,
+            job_dir,
+            progress=(lambda xs: tqdm(xs, desc=plain["run_name"], unit="case"))
+            if plain["progress"]
+            else None,
+        )
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -54,11 +54,16 @@ def validate(cfg: dict) -> None:
     _check(cfg, "method.name", lambda v: v in METHODS, f"must be one of {METHODS}")
     _check(cfg, "predictor.name", lambda v: v in PREDICTORS, f"must be one of {PREDICTORS}")
     _check(cfg, "planner.name", lambda v: v in PLANNERS, f"must be one of {PLANNERS}")
-    _check(cfg, "simulator.human_model", lambda v: v in HUMAN_MODELS,
-           f"must be one of {HUMAN_MODELS}")  # fmt: skip
+    _check(
+        cfg, "simulator.human_model", lambda v: v in HUMAN_MODELS, f"must be one of {HUMAN_MODELS}"
+    )
     _check(cfg, "shard.count", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1")
-    _check(cfg, "shard.index", lambda v: _is_int(v) and 0 <= v < cfg["shard"]["count"],
-           "must be an integer in [0, shard.count)")  # fmt: skip
+    _check(
+        cfg,
+        "shard.index",
+        lambda v: _is_int(v) and 0 <= v < cfg["shard"]["count"],
+        "must be an integer in [0, shard.count)",
+    )
     if cfg["predictor"]["name"] == "transformer" and cfg["predictor"].get("checkpoint"):
         _check(cfg, "predictor.checkpoint", lambda v: Path(v).is_file(), "no such file")
 
@@ -78,13 +83,25 @@ class JobParts:
 
 def job_parts(cfg: dict) -> JobParts:
     sim = cfg["simulator"]
-    crowd = CrowdConfig(human_model=sim["human_model"], goal_shifts=sim["goal_shifts"],
-                        end_goal_changes=sim["end_goal_changes"])  # fmt: skip
+    crowd = CrowdConfig(
+        human_model=sim["human_model"],
+        goal_shifts=sim["goal_shifts"],
+        end_goal_changes=sim["end_goal_changes"],
+    )
     sc = cfg["scenario"]
-    scenario = CircleCrossingConfig(circle_radius=sc["circle_radius"], v_pref_low=sc["v_pref_low"],
-                                    v_pref_high=sc["v_pref_high"])  # fmt: skip
-    return JobParts(crowd=crowd, method_crowd=CrowdConfig(), scenario=scenario,
-                    n_humans=cfg["humans"], cases=cfg["cases"], seed=cfg["seed"])  # fmt: skip
+    scenario = CircleCrossingConfig(
+        circle_radius=sc["circle_radius"],
+        v_pref_low=sc["v_pref_low"],
+        v_pref_high=sc["v_pref_high"],
+    )
+    return JobParts(
+        crowd=crowd,
+        method_crowd=CrowdConfig(),
+        scenario=scenario,
+        n_humans=cfg["humans"],
+        cases=cfg["cases"],
+        seed=cfg["seed"],
+    )
 
 
 def make_predictor(cfg: dict) -> Predictor:
@@ -110,14 +127,32 @@ def make_method(cfg: dict, predictor: Predictor) -> Method:
     planner = (ScpOsqpPlanner if p["name"] == "scp_osqp" else CvxpyPlanner)(mpc)
     es = m["es"]
     if m["name"] == "icp":
-        return Icp(predictor, planner, es, dt, ni=m["ni"], cs=m["cs"], alpha=m["alpha"],
-                   undersized=m["undersized"], human_goals=m["human_goals"])  # fmt: skip
+        return Icp(
+            predictor,
+            planner,
+            es,
+            dt,
+            ni=m["ni"],
+            cs=m["cs"],
+            alpha=m["alpha"],
+            undersized=m["undersized"],
+            human_goals=m["human_goals"],
+        )
     if m["name"] == "offcp":
-        return OffCp(predictor, planner, es, dt, cs=m["cs"], alpha=m["alpha"],
-                     undersized=m["undersized"])  # fmt: skip
+        return OffCp(
+            predictor, planner, es, dt, cs=m["cs"], alpha=m["alpha"], undersized=m["undersized"]
+        )
     if m["name"] in ("acp_a", "acp_w"):
-        return Acp(predictor, planner, es, dt, aggregation=m["aggregation"], gamma=m["gamma"],
-                   alpha=m["alpha"], window=m["window"])  # fmt: skip
+        return Acp(
+            predictor,
+            planner,
+            es,
+            dt,
+            aggregation=m["aggregation"],
+            gamma=m["gamma"],
+            alpha=m["alpha"],
+            window=m["window"],
+        )
     return NominalMpc(predictor, planner, es, dt)
 
 

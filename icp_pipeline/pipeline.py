@@ -39,8 +39,10 @@ def case_generators(seed: int, case: int) -> tuple[np.random.Generator, ...]:
     """Scenario, method and test-crowd generators of case ``case``: the scenario's is
     SeedSequence([seed, case]) (every method sees the same scenarios), the others are keyed
     apart from it."""
-    return tuple(np.random.default_rng(np.random.SeedSequence([seed, case, *tag]))
-                 for tag in ((), (1,), (2,)))  # fmt: skip
+    return tuple(
+        np.random.default_rng(np.random.SeedSequence([seed, case, *tag]))
+        for tag in ((), (1,), (2,))
+    )
 
 
 def _atomic_parquet(frame: pd.DataFrame, path: Path) -> None:
@@ -56,12 +58,22 @@ def steps_frame(result: EpisodeResult, case: int) -> pd.DataFrame:
     for t, d in enumerate(result.decisions):
         if not d.planned:
             continue
-        row = {"case": case, "t": t, "mpc_status": d.mpc_status, "iterations": d.iterations,
-               "mpc_solves": d.mpc_solves, "infeasible_solves": d.infeasible_solves,
-               "cache_use": d.cache_use, "cache_exhausted": d.cache_exhausted,
-               "undersized": d.undersized, "vx": float(d.velocity[0]), "vy": float(d.velocity[1]),
-               "min_dist": float(np.linalg.norm(result.humans[t] - result.robot[t], axis=1).min())
-               if result.humans.shape[1] else np.nan}  # fmt: skip
+        row = {
+            "case": case,
+            "t": t,
+            "mpc_status": d.mpc_status,
+            "iterations": d.iterations,
+            "mpc_solves": d.mpc_solves,
+            "infeasible_solves": d.infeasible_solves,
+            "cache_use": d.cache_use,
+            "cache_exhausted": d.cache_exhausted,
+            "undersized": d.undersized,
+            "vx": float(d.velocity[0]),
+            "vy": float(d.velocity[1]),
+            "min_dist": float(np.linalg.norm(result.humans[t] - result.robot[t], axis=1).min())
+            if result.humans.shape[1]
+            else np.nan,
+        }
         for j in range(5):
             row[f"radius_tau{j + 1}"] = float(d.radii[j]) if d.radii is not None else np.nan
             row[f"n_tau{j + 1}"] = int(d.calibration_n[j]) if d.calibration_n is not None else 0
@@ -72,14 +84,23 @@ def steps_frame(result: EpisodeResult, case: int) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def run_case(cfg: dict, case: int, method, parts, recorders: list) -> tuple[dict, pd.DataFrame, EpisodeResult]:
+def run_case(
+    cfg: dict, case: int, method, parts, recorders: list
+) -> tuple[dict, pd.DataFrame, EpisodeResult]:
     """Run test case ``case``; ``recorders`` get every step and the end. Returns its table row,
     its steps and the episode."""
     scenario_rng, method_rng, crowd_rng = case_generators(cfg["seed"], case)
     scenario = circle_crossing(parts.n_humans, scenario_rng, parts.scenario)
     fanout = _Fanout(recorders)
-    result = run_episode(scenario, method, parts.crowd, method_crowd=parts.method_crowd,
-                         method_rng=method_rng, crowd_rng=crowd_rng, recorder=fanout)  # fmt: skip
+    result = run_episode(
+        scenario,
+        method,
+        parts.crowd,
+        method_crowd=parts.method_crowd,
+        method_rng=method_rng,
+        crowd_rng=crowd_rng,
+        recorder=fanout,
+    )
     metrics = result_metrics(result)
     fanout.on_end(result, metrics)
     row = {"case": case, "seed": cfg["seed"], **method_settings(cfg), **metrics}
@@ -110,13 +131,17 @@ def make_recorders(cfg: dict, job_dir: Path, case: int, dt: float) -> list:
     if cfg["record"]["mcap"]:
         from icp_pipeline.record.mcap_log import McapRecorder
 
-        recorders.append(McapRecorder(logs / f"case_{case:05d}.mcap", case=case, metadata=meta,
-                                       dt=dt))  # fmt: skip
+        recorders.append(
+            McapRecorder(logs / f"case_{case:05d}.mcap", case=case, metadata=meta, dt=dt)
+        )
     if cfg["record"]["rerun"]:
         from icp_pipeline.record.rerun_log import RerunRecorder
 
-        recorders.append(RerunRecorder(logs / f"case_{case:05d}.rrd", dt=dt,
-                                        name=f"{cfg['run_name']}/case_{case:05d}"))  # fmt: skip
+        recorders.append(
+            RerunRecorder(
+                logs / f"case_{case:05d}.rrd", dt=dt, name=f"{cfg['run_name']}/case_{case:05d}"
+            )
+        )
     return recorders
 
 
@@ -125,7 +150,11 @@ def collect(job_dir: Path) -> pd.DataFrame:
     tables = {}
     for kind in ("cases", "steps"):
         parts = sorted((job_dir / kind).glob("*.parquet"))
-        frame = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True) if parts else pd.DataFrame()
+        frame = (
+            pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
+            if parts
+            else pd.DataFrame()
+        )
         _atomic_parquet(frame, job_dir / f"{kind}.parquet")
         tables[kind] = frame
     return tables["cases"]
@@ -142,8 +171,12 @@ def prepare_job_dir(cfg: dict, job_dir: Path) -> None:
 
         old = yaml.safe_load(stored.read_text())
         if config_hash(old) != config_hash(cfg):
-            raise ConfigError("name", cfg["name"], f"the job folder {job_dir} holds another "
-                              "configuration; choose another name or remove the folder")  # fmt: skip
+            raise ConfigError(
+                "name",
+                cfg["name"],
+                f"the job folder {job_dir} holds another "
+                "configuration; choose another name or remove the folder",
+            )
     write_config(cfg, stored)
 
 
@@ -155,11 +188,16 @@ def run_job(cfg: dict, job_dir: Path, progress: Callable | None = None) -> pd.Da
     prepare_job_dir(cfg, job_dir)
     parts = job_parts(cfg)
     method = make_method(cfg, make_predictor(cfg))
-    todo = [k for k in shard_cases(cfg)
-            if cfg["overwrite"] or not (job_dir / "cases" / f"{k:05d}.parquet").exists()]  # fmt: skip
+    todo = [
+        k
+        for k in shard_cases(cfg)
+        if cfg["overwrite"] or not (job_dir / "cases" / f"{k:05d}.parquet").exists()
+    ]
     try:
         for k in progress(todo) if progress else todo:
-            row, steps, _ = run_case(cfg, k, method, parts, make_recorders(cfg, job_dir, k, parts.crowd.time_step))
+            row, steps, _ = run_case(
+                cfg, k, method, parts, make_recorders(cfg, job_dir, k, parts.crowd.time_step)
+            )
             _atomic_parquet(steps, job_dir / "steps" / f"{k:05d}.parquet")
             _atomic_parquet(pd.DataFrame([row]), job_dir / "cases" / f"{k:05d}.parquet")
     finally:
@@ -173,10 +211,15 @@ def format_table(cases: pd.DataFrame) -> str:
     stats = aggregate(cases)
     lines = [f"{'metric':>7}  {'mean ± std (success)':>22}  {'mean ± std (all)':>20}"]
     for metric, r in stats.iterrows():
-        lines.append(f"{metric:>7}  {r['mean']:>10.3f} ± {r['std']:<9.3f}  "
-                     f"{r['mean_all']:>8.3f} ± {r['std_all']:<9.3f}")  # fmt: skip
-    counts = (f"cases {len(cases)}: " + ", ".join(f"{o} {n}" for o, n in
-              cases["outcome"].value_counts().items()))  # fmt: skip
-    counts += (f"; infeasible solves {int(cases['infeasible_solves'].sum())}, cache uses "
-               f"{int(cases['cache_uses'].sum())}, exhausted {int(cases['cache_exhausted'].sum())}")
+        lines.append(
+            f"{metric:>7}  {r['mean']:>10.3f} ± {r['std']:<9.3f}  "
+            f"{r['mean_all']:>8.3f} ± {r['std_all']:<9.3f}"
+        )
+    counts = f"cases {len(cases)}: " + ", ".join(
+        f"{o} {n}" for o, n in cases["outcome"].value_counts().items()
+    )
+    counts += (
+        f"; infeasible solves {int(cases['infeasible_solves'].sum())}, cache uses "
+        f"{int(cases['cache_uses'].sum())}, exhausted {int(cases['cache_exhausted'].sum())}"
+    )
     return "\n".join([*lines, counts])

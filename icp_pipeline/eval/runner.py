@@ -76,7 +76,9 @@ def run_episode(
         flags = termination(state, crowd)
         if flags.done[0]:
             break
-        decision = method.act(Observation(state, robot[: t + 1], humans[: t + 1], human_id[: t + 1]))
+        decision = method.act(
+            Observation(state, robot[: t + 1], humans[: t + 1], human_id[: t + 1])
+        )
         decisions.append(decision)
         if recorder is not None:
             recorder.on_step(t, state, decision)
@@ -112,8 +114,14 @@ def result_metrics(result: EpisodeResult) -> dict:
             radii=np.stack([result.decisions[t].radii for t in plan_t]),
             pred_valid=same_person,
         )
-    metrics = episode_metrics(result.robot, result.humans, np.ones(result.humans.shape[:2], bool),
-                              result.robot_goal, result.dt, **planning)  # fmt: skip
+    metrics = episode_metrics(
+        result.robot,
+        result.humans,
+        np.ones(result.humans.shape[:2], bool),
+        result.robot_goal,
+        result.dt,
+        **planning,
+    )
     decisions = result.decisions
     counters = {
         "outcome": result.outcome,

@@ -7,5 +7,14 @@ from icp_pipeline.methods.nominal import NominalMpc
 from icp_pipeline.methods.offcp import OffCp
 from icp_pipeline.methods.orca import OrcaRobot
 
-__all__ = ["Acp", "Decision", "EpisodeContext", "Icp", "Method", "NominalMpc", "Observation",
-           "OffCp", "OrcaRobot"]  # fmt: skip
+__all__ = [
+    "Acp",
+    "Decision",
+    "EpisodeContext",
+    "Icp",
+    "Method",
+    "NominalMpc",
+    "Observation",
+    "OffCp",
+    "OrcaRobot",
+]

@@ -16,9 +16,18 @@ from icp_pipeline.predict.base import Predictor
 class Acp(MpcMethod):
     """aggregation "mean" (ACP-A, γ = 0.05) or "max" (ACP-W, γ = 0.01); window in frames."""
 
-    def __init__(self, predictor: Predictor, planner: Planner, es: str, dt: float, *,
-                 aggregation: str = "mean", gamma: float = 0.05, alpha: float = 0.05,
-                 window: int = 30) -> None:  # fmt: skip
+    def __init__(
+        self,
+        predictor: Predictor,
+        planner: Planner,
+        es: str,
+        dt: float,
+        *,
+        aggregation: str = "mean",
+        gamma: float = 0.05,
+        alpha: float = 0.05,
+        window: int = 30,
+    ) -> None:
         super().__init__(predictor, planner, es, dt)
         if aggregation not in AGGREGATIONS:
             raise ValueError(f"aggregation: {aggregation!r} is not one of {AGGREGATIONS}")
@@ -53,8 +62,9 @@ class Acp(MpcMethod):
             same = made_ids == ids  # a human whose id changed is a different person
             scores.append(np.linalg.norm(made[same, tau - 1] - now[same], axis=-1))
             radii_then[tau - 1] = made_radii[tau - 1]
-        self.state, radii = acp_step(self.state, scores, radii_then, self.gamma, self.alpha,
-                                     self.aggregation, self.window)  # fmt: skip
+        self.state, radii = acp_step(
+            self.state, scores, radii_then, self.gamma, self.alpha, self.aggregation, self.window
+        )
         self.past.append((predictions, ids.copy(), radii))
         decision.radii, decision.calibration_n = radii, self.state.n
 

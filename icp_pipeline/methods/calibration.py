@@ -21,7 +21,6 @@ from icp_pipeline.sim.crowd import CrowdConfig, CrowdState, initial_state, rollo
 HUMAN_GOAL_MODES = ("true", "inferred")
 
 
-
 @dataclass(frozen=True)
 class CalibrationResult:
     """radii (T_pred,), n (T_pred,) scores per τ, undersized: τ whose rank exceeded n,
@@ -35,8 +34,13 @@ class CalibrationResult:
     timings: dict[str, float]
 
 
-def inferred_goals(humans: np.ndarray, human_id: np.ndarray, horizon: float, dt: float,
-                   v_pref_range: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+def inferred_goals(
+    humans: np.ndarray,
+    human_id: np.ndarray,
+    horizon: float,
+    dt: float,
+    v_pref_range: tuple[float, float],
+) -> tuple[np.ndarray, np.ndarray]:
     """Goals and speeds guessed from recent motion, without privileged information.
 
     humans (T, N, 2), human_id (T, N) frames 0..t. Each human's velocity over its last (up to) 4
@@ -54,9 +58,13 @@ def inferred_goals(humans: np.ndarray, human_id: np.ndarray, horizon: float, dt:
 
 
 def calibration_state(
-    real: CrowdState, cs: int, config: CrowdConfig, rng: np.random.Generator,
-    goals: np.ndarray | None = None, v_pref: np.ndarray | None = None,
-) -> CrowdState:  # fmt: skip
+    real: CrowdState,
+    cs: int,
+    config: CrowdConfig,
+    rng: np.random.Generator,
+    goals: np.ndarray | None = None,
+    v_pref: np.ndarray | None = None,
+) -> CrowdState:
     """CS copies of the real state (a batch of one) with fresh goal shifts drawn from ``rng``.
 
     goals (N, 2) and v_pref (N,) replace the true ones when given (``human_goals: inferred``).
@@ -68,10 +76,18 @@ def calibration_state(
         return np.repeat(np.asarray(a)[None], cs, axis=0)
 
     return initial_state(
-        tile(real.robot_pos[0]), tile(real.robot_goal[0]), tile(real.human_pos[0]), tile(goals),
-        tile(v_pref), config, rng, robot_vel=tile(real.robot_vel[0]),
-        human_vel=tile(real.human_vel[0]), human_id=tile(real.human_id[0]), step=real.step,
-    )  # fmt: skip
+        tile(real.robot_pos[0]),
+        tile(real.robot_goal[0]),
+        tile(real.human_pos[0]),
+        tile(goals),
+        tile(v_pref),
+        config,
+        rng,
+        robot_vel=tile(real.robot_vel[0]),
+        human_vel=tile(real.human_vel[0]),
+        human_id=tile(real.human_id[0]),
+        step=real.step,
+    )
 
 
 def calibration_config(crowd: CrowdConfig, robot_visible: bool) -> CrowdConfig:
@@ -111,8 +127,9 @@ def calibrate(
     start = calibration_state(real, cs, config, rng, goals, v_pref)
     sim = rollout(start, plan_positions, config)
     timings["simulate"] = time.perf_counter() - tic
-    history, valid, target, target_valid = windows(sim.robot, sim.humans, sim.human_id,
-                                                   sim.n_frames, stride=stride)[:4]  # fmt: skip
+    history, valid, target, target_valid = windows(
+        sim.robot, sim.humans, sim.human_id, sim.n_frames, stride=stride
+    )[:4]
     skipped = int(sim.skipped_goal_events.sum())
     t_pred = target.shape[2]
     if history.shape[0] == 0 or not target_valid.any(axis=(0, 1)).all():
@@ -122,7 +139,8 @@ def calibrate(
     timings["predict_calibration"] = time.perf_counter() - tic
     tic = time.perf_counter()
     scores = np.linalg.norm(predicted - target, axis=-1)  # (W, N, T_pred)
-    result = radii_per_step(scores.reshape(-1, t_pred), target_valid.reshape(-1, t_pred), alpha,
-                            undersized)  # fmt: skip
+    result = radii_per_step(
+        scores.reshape(-1, t_pred), target_valid.reshape(-1, t_pred), alpha, undersized
+    )
     timings["quantile"] = time.perf_counter() - tic
     return CalibrationResult(result.radii, result.n, result.n_undersized, skipped, timings)

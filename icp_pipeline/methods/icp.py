@@ -25,9 +25,20 @@ class Icp(MpcMethod):
 
     name = "icp"
 
-    def __init__(self, predictor: Predictor, planner: Planner, es: str, dt: float, *, ni: int = 3,
-                 cs: int = 8, alpha: float = 0.05, undersized: str = "max",
-                 human_goals: str = "true", v_pref_range: tuple[float, float] = (0.5, 1.5)) -> None:  # fmt: skip
+    def __init__(
+        self,
+        predictor: Predictor,
+        planner: Planner,
+        es: str,
+        dt: float,
+        *,
+        ni: int = 3,
+        cs: int = 8,
+        alpha: float = 0.05,
+        undersized: str = "max",
+        human_goals: str = "true",
+        v_pref_range: tuple[float, float] = (0.5, 1.5),
+    ) -> None:
         super().__init__(predictor, planner, es, dt)
         check_conformal_args(alpha, undersized, cs)
         if int(ni) != ni or ni < 0:
@@ -46,12 +57,26 @@ class Icp(MpcMethod):
         config = calibration_config(self.context.crowd, robot_visible=True)
         goals = v_pref = None
         if self.human_goals == "inferred":
-            goals, v_pref = inferred_goals(observation.humans, observation.human_id,
-                                           plan.horizon * self.dt, self.dt, self.v_pref_range)  # fmt: skip
+            goals, v_pref = inferred_goals(
+                observation.humans,
+                observation.human_id,
+                plan.horizon * self.dt,
+                self.dt,
+                self.v_pref_range,
+            )
         for _ in range(self.ni):
-            result = calibrate(observation.state, plan.positions, self.predictor, config,
-                               cs=self.cs, rng=self.context.rng, alpha=self.alpha,
-                               undersized=self.undersized, goals=goals, v_pref=v_pref)  # fmt: skip
+            result = calibrate(
+                observation.state,
+                plan.positions,
+                self.predictor,
+                config,
+                cs=self.cs,
+                rng=self.context.rng,
+                alpha=self.alpha,
+                undersized=self.undersized,
+                goals=goals,
+                v_pref=v_pref,
+            )
             record_calibration(decision, result)
             if result.radii is None:
                 break  # no calibration window: keep the current plan and radii

@@ -20,8 +20,7 @@ from icp_pipeline.methods.base import (
 )
 from icp_pipeline.methods.calibration import CalibrationResult
 from icp_pipeline.plan.plan import Plan, Planner
-from icp_pipeline.predict.base import Predictor
-from icp_pipeline.predict.base import T_OBS
+from icp_pipeline.predict.base import T_OBS, Predictor
 from icp_pipeline.predict.history import history_from_frames
 
 FEASIBLE = ("solved", "max_iter")
@@ -90,8 +89,9 @@ class MpcMethod:
         caller then returns and the cache of the last completed frame stays in force (SPEC §3).
         A plan enters the cache only through ``commit``."""
         tic = time.perf_counter()
-        plan = self.planner.solve(observation.state.robot_pos[0], self.context.robot_goal,
-                                  predictions, radii, previous)  # fmt: skip
+        plan = self.planner.solve(
+            observation.state.robot_pos[0], self.context.robot_goal, predictions, radii, previous
+        )
         add_time(decision, "mpc", tic)
         decision.mpc_solves += 1
         decision.iterations += plan.iterations

@@ -15,8 +15,17 @@ from icp_pipeline.predict.base import Predictor
 class OffCp(MpcMethod):
     name = "offcp"
 
-    def __init__(self, predictor: Predictor, planner: Planner, es: str, dt: float, *, cs: int = 8,
-                 alpha: float = 0.05, undersized: str = "max") -> None:  # fmt: skip
+    def __init__(
+        self,
+        predictor: Predictor,
+        planner: Planner,
+        es: str,
+        dt: float,
+        *,
+        cs: int = 8,
+        alpha: float = 0.05,
+        undersized: str = "max",
+    ) -> None:
         super().__init__(predictor, planner, es, dt)
         check_conformal_args(alpha, undersized, cs)
         self.cs, self.alpha, self.undersized = int(cs), float(alpha), undersized
@@ -43,9 +52,16 @@ class OffCp(MpcMethod):
         result = None
         if nominal is not None:
             config = calibration_config(self.context.crowd, robot_visible=False)
-            result = calibrate(observation.state, nominal.positions, self.predictor, config,
-                               cs=self.cs, rng=self.context.rng, alpha=self.alpha,
-                               undersized=self.undersized)  # fmt: skip
+            result = calibrate(
+                observation.state,
+                nominal.positions,
+                self.predictor,
+                config,
+                cs=self.cs,
+                rng=self.context.rng,
+                alpha=self.alpha,
+                undersized=self.undersized,
+            )
             record_calibration(decision, result)
         if result is None or result.radii is None:
             decision.undersized += t_pred

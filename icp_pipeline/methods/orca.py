@@ -23,5 +23,6 @@ class OrcaRobot:
     def act(self, observation: Observation) -> Decision:
         tic = time.perf_counter()
         velocity = orca_robot_velocity(observation.state, self.context.crowd, self.max_speed)[0]
-        return Decision(velocity=velocity, planned=True,
-                        timings={"orca": time.perf_counter() - tic})  # fmt: skip
+        return Decision(
+            velocity=velocity, planned=True, timings={"orca": time.perf_counter() - tic}
+        )

@@ -2,7 +2,7 @@
 
 ``python -m icp_pipeline.predict.train [--seed S --episodes K --epochs E --out DIR]`` simulates K
 training episodes (plus K/20, at least one batch, validation episodes; see ``data`` for the
-crowds, robot behaviours and seed streams), trains with AdamW and a one-cycle schedule on one
+crowds, robot behaviours and seed streams), trains with AdamW (linear warm-up, cosine decay) on one
 thread, keeps the epoch with the best validation ADE and writes ``DIR/transformer.pt``
 (state_dict + hyper-parameters) and ``DIR/transformer.json`` (seeds, data sizes,
 hyper-parameters, validation ADE/FDE of the model and of constant velocity, training time, torch
@@ -147,11 +147,11 @@ def train(
     optimiser = torch.optim.AdamW(
         model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay
     )
-    schedule = torch.optim.lr_scheduler.OneCycleLR(
+    total_steps = epochs * per_epoch
+    warmup = max(1, round(config.warmup_fraction * total_steps))
+    schedule = torch.optim.lr_scheduler.LambdaLR(
         optimiser,
-        max_lr=config.learning_rate,
-        total_steps=epochs * per_epoch,
-        pct_start=max(config.warmup_fraction, 1.0 / (epochs * per_epoch)),
+        lambda k: min(1.0, (k + 1) / warmup) * 0.5 * (1.0 + math.cos(math.pi * k / total_steps)),
     )
     best: tuple[float, int, dict, dict] | None = None
     history = []

@@ -35,8 +35,10 @@ class AuditReport:
         return not self.problems
 
     def render(self) -> str:
-        lines = [f"artefacts checked: {self.checked_files}",
-                 f"cases re-executed: {len(self.checked_cases)} {self.checked_cases}"]  # fmt: skip
+        lines = [
+            f"artefacts checked: {self.checked_files}",
+            f"cases re-executed: {len(self.checked_cases)} {self.checked_cases}",
+        ]
         lines += [f"MISMATCH: {p}" for p in self.problems] or ["audit passed: the run reproduces"]
         return "\n".join(lines)
 
@@ -79,11 +81,14 @@ def compare_rows(case: int, stored: dict, fresh: dict, report: AuditReport) -> N
         if key in TIMING_COLUMNS:
             continue
         if key not in stored or key not in fresh or not _same(stored[key], fresh[key]):
-            report.problems.append(f"case {case}: {key} stored {stored.get(key)!r}, "
-                                   f"re-executed {fresh.get(key)!r}")  # fmt: skip
+            report.problems.append(
+                f"case {case}: {key} stored {stored.get(key)!r}, re-executed {fresh.get(key)!r}"
+            )
 
 
-def compare_steps(case: int, stored: pd.DataFrame, fresh: pd.DataFrame, report: AuditReport) -> None:
+def compare_steps(
+    case: int, stored: pd.DataFrame, fresh: pd.DataFrame, report: AuditReport
+) -> None:
     keep = [c for c in stored.columns if not c.startswith("time_")]
     if list(fresh.columns) != list(stored.columns) or len(fresh) != len(stored):
         report.problems.append(f"case {case}: steps table shape differs")
@@ -106,7 +111,9 @@ def audit(job_dir: Path, max_cases: int | None = None) -> AuditReport:
     validate(cfg)
     report = AuditReport()
     check_manifest(job_dir, cfg, report)
-    stored_cases = [k for k in shard_cases(cfg) if (job_dir / "cases" / f"{k:05d}.parquet").exists()]
+    stored_cases = [
+        k for k in shard_cases(cfg) if (job_dir / "cases" / f"{k:05d}.parquet").exists()
+    ]
     if max_cases is not None:
         stored_cases = stored_cases[:max_cases]
     parts = job_parts(cfg)
@@ -119,13 +126,20 @@ def audit(job_dir: Path, max_cases: int | None = None) -> AuditReport:
                 from icp_pipeline.record.mcap_log import McapRecorder, mcap_content_hash
 
                 fresh_log = Path(tmp) / stored_log.name
-                recorders.append(McapRecorder(fresh_log, case=k, metadata={}, dt=parts.crowd.time_step))
+                recorders.append(
+                    McapRecorder(fresh_log, case=k, metadata={}, dt=parts.crowd.time_step)
+                )
             row, steps, _ = run_case(cfg, k, method, parts, recorders)
             stored_row = pd.read_parquet(job_dir / "cases" / f"{k:05d}.parquet").iloc[0].to_dict()
-            compare_rows(k, stored_row, _through_parquet(pd.DataFrame([row]), tmp).iloc[0].to_dict(),
-                         report)  # fmt: skip
-            compare_steps(k, pd.read_parquet(job_dir / "steps" / f"{k:05d}.parquet"),
-                          _through_parquet(steps, tmp), report)  # fmt: skip
+            compare_rows(
+                k, stored_row, _through_parquet(pd.DataFrame([row]), tmp).iloc[0].to_dict(), report
+            )
+            compare_steps(
+                k,
+                pd.read_parquet(job_dir / "steps" / f"{k:05d}.parquet"),
+                _through_parquet(steps, tmp),
+                report,
+            )
             if recorders and mcap_content_hash(stored_log) != mcap_content_hash(fresh_log):
                 report.problems.append(f"case {k}: MCAP log content differs")
             report.checked_cases.append(k)

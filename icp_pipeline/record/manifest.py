@@ -18,8 +18,21 @@ from icp_pipeline.instantiate import shard_cases
 
 # Keys that change how a job runs, not what it computes: left out of the hash.
 VOLATILE_KEYS = ("overwrite", "progress", "shard")
-PACKAGES = ("icp_pipeline", "numpy", "numba", "torch", "osqp", "cvxpy", "scipy", "pandas",
-            "pyarrow", "mcap", "rerun-sdk", "hydra-core", "omegaconf")  # fmt: skip
+PACKAGES = (
+    "icp_pipeline",
+    "numpy",
+    "numba",
+    "torch",
+    "osqp",
+    "cvxpy",
+    "scipy",
+    "pandas",
+    "pyarrow",
+    "mcap",
+    "rerun-sdk",
+    "hydra-core",
+    "omegaconf",
+)
 MANIFEST = "manifest.json"
 
 
@@ -45,8 +58,14 @@ def file_sha256(path: Path) -> str:
 
 def artefacts(job_dir: Path) -> list[Path]:
     """Every file of the job folder the manifest vouches for (all but itself and temporaries)."""
-    return sorted(p for p in job_dir.rglob("*") if p.is_file() and p.name != MANIFEST
-                  and not p.name.endswith(".tmp") and ".hydra" not in p.parts)  # fmt: skip
+    return sorted(
+        p
+        for p in job_dir.rglob("*")
+        if p.is_file()
+        and p.name != MANIFEST
+        and not p.name.endswith(".tmp")
+        and ".hydra" not in p.parts
+    )
 
 
 def _versions() -> dict[str, str | None]:
@@ -64,8 +83,13 @@ def _git_state() -> dict[str, object]:
 
     def git(*args: str) -> str | None:
         try:
-            out = subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
-                                 timeout=10, check=True)  # fmt: skip
+            out = subprocess.run(
+                ["git", "-C", str(root), *args],
+                capture_output=True,
+                text=True,
+                timeout=10,
+                check=True,
+            )
         except (OSError, subprocess.SubprocessError):
             return None
         return out.stdout.strip()

@@ -1,4 +1,5 @@
-"""Batched crowd state and its pure step: robot by a commanded velocity, humans by ORCA or social force.
+"""Batched crowd state and its pure step: the robot by a commanded velocity, the humans by
+ORCA or social force.
 
 B episodes advance together; every episode of a batch has the same number N of humans. All
 randomness of goal dynamics (random goal shifts, end-goal changes) is drawn when the state is
@@ -64,8 +65,16 @@ class CrowdConfig:
         for name in ("time_step", "neighbor_dist", "time_horizon", "time_limit", "sf_b"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be > 0, got {getattr(self, name)}")
-        for name in ("human_radius", "robot_radius", "orca_radius", "goal_tolerance",
-                     "shift_range", "min_separation", "sf_a", "sf_ki"):  # fmt: skip
+        for name in (
+            "human_radius",
+            "robot_radius",
+            "orca_radius",
+            "goal_tolerance",
+            "shift_range",
+            "min_separation",
+            "sf_a",
+            "sf_ki",
+        ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if self.max_neighbors is not None and self.max_neighbors < 0:
@@ -140,7 +149,9 @@ def _draw_goal_dynamics(state_arrays: dict, b: int, config: CrowdConfig, rng: np
         phi = rng.uniform(0.0, 2.0 * np.pi, size=(n, e, k))
         noise = config.goal_noise_per_v_pref * state_arrays["v_pref"][b][:, None, None, None]
         ring = config.circle_radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-        state_arrays["goal_candidates"][b] = ring + rng.uniform(-1.0, 1.0, size=(n, e, k, 2)) * noise
+        state_arrays["goal_candidates"][b] = (
+            ring + rng.uniform(-1.0, 1.0, size=(n, e, k, 2)) * noise
+        )
 
 
 def initial_state(
@@ -169,10 +180,14 @@ def initial_state(
     arrays = {
         "robot_pos": robot_pos,
         "robot_goal": _checked("robot_goal", robot_goal, (bsz, 2)),
-        "robot_vel": np.zeros((bsz, 2)) if robot_vel is None else _checked("robot_vel", robot_vel, (bsz, 2)),
+        "robot_vel": np.zeros((bsz, 2))
+        if robot_vel is None
+        else _checked("robot_vel", robot_vel, (bsz, 2)),
         "human_pos": human_pos,
         "human_goal": _checked("human_goal", human_goal, (bsz, n, 2)),
-        "human_vel": np.zeros((bsz, n, 2)) if human_vel is None else _checked("human_vel", human_vel, (bsz, n, 2)),
+        "human_vel": np.zeros((bsz, n, 2))
+        if human_vel is None
+        else _checked("human_vel", human_vel, (bsz, n, 2)),
         "v_pref": _checked("v_pref", v_pref, (bsz, n)),
     }
     if np.any(arrays["v_pref"] < 0):
@@ -189,7 +204,11 @@ def initial_state(
             raise ValueError("rng: a generator is required when goal dynamics are on")
         for b in range(bsz):
             _draw_goal_dynamics(arrays, b, config, rng)
-    ids = np.tile(np.arange(n, dtype=np.int64), (bsz, 1)) if human_id is None else np.array(human_id, dtype=np.int64)
+    ids = (
+        np.tile(np.arange(n, dtype=np.int64), (bsz, 1))
+        if human_id is None
+        else np.array(human_id, dtype=np.int64)
+    )
     if ids.shape != (bsz, n):
         raise ValueError(f"human_id: expected shape {(bsz, n)}, got {ids.shape}")
     return CrowdState(
@@ -221,7 +240,9 @@ def from_scenarios(
 
 def _checked(name: str, value, shape: tuple) -> np.ndarray:
     arr = np.array(value, dtype=np.float64)  # a copy: states never share buffers with callers
-    if arr.ndim != len(shape) or any(w is not None and w != a for w, a in zip(shape, arr.shape)):
+    if arr.ndim != len(shape) or any(
+        w is not None and w != a for w, a in zip(shape, arr.shape, strict=True)
+    ):
         want = ", ".join("·" if w is None else str(w) for w in shape)
         raise ValueError(f"{name}: expected shape ({want}), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -231,7 +252,7 @@ def _checked(name: str, value, shape: tuple) -> np.ndarray:
 
 @njit(cache=True)
 def _clear_of_others(point, i, robot_pos, robot_goal, human_pos, human_goal, min_sep):
-    """True when ``point`` is at least min_sep from the robot and every other human (pos and goal)."""
+    """True when ``point`` clears the robot and every other human (positions and goals)."""
     sq = min_sep * min_sep
     for q in (robot_pos, robot_goal):
         if (point[0] - q[0]) ** 2 + (point[1] - q[1]) ** 2 < sq:
@@ -247,12 +268,39 @@ def _clear_of_others(point, i, robot_pos, robot_goal, human_pos, human_goal, min
 
 @njit(cache=True)
 def _advance(
-    robot_pos, robot_vel, robot_goal, human_pos, human_vel, human_goal, v_pref, human_id,
-    shift_threshold, shift_pending, shift_candidates, goal_candidates, goal_changes, next_id,
-    skipped, robot_cmd, model, robot_visible, dt, orca_radius, body_human, body_robot,
-    neighbor_dist, max_neighbors, time_horizon, goal_shifts, end_goal_changes, goal_tolerance,
-    min_sep, sf_a, sf_b, sf_ki,
-):  # fmt: skip
+    robot_pos,
+    robot_vel,
+    robot_goal,
+    human_pos,
+    human_vel,
+    human_goal,
+    v_pref,
+    human_id,
+    shift_threshold,
+    shift_pending,
+    shift_candidates,
+    goal_candidates,
+    goal_changes,
+    next_id,
+    skipped,
+    robot_cmd,
+    model,
+    robot_visible,
+    dt,
+    orca_radius,
+    body_human,
+    body_robot,
+    neighbor_dist,
+    max_neighbors,
+    time_horizon,
+    goal_shifts,
+    end_goal_changes,
+    goal_tolerance,
+    min_sep,
+    sf_a,
+    sf_b,
+    sf_ki,
+):
     """One step of every episode, in place. Shapes as in CrowdState; robot_cmd (B, 2); model 0 =
     ORCA, 1 = social force. Humans' new velocities come from the pre-move state of everyone."""
     bsz, n = human_pos.shape[0], human_pos.shape[1]
@@ -283,14 +331,28 @@ def _advance(
                 vmax[i] = v_pref[b, i]
             if robot_visible:
                 radii[n] = orca_radius  # the robot's own ORCA output is not used
-            orca_scene(pos, vel, pref, radii, vmax, dt, neighbor_dist, k_nbrs, time_horizon,
-                       new_vel, work, nbr_idx, nbr_dist)  # fmt: skip
+            orca_scene(
+                pos,
+                vel,
+                pref,
+                radii,
+                vmax,
+                dt,
+                neighbor_dist,
+                k_nbrs,
+                time_horizon,
+                new_vel,
+                work,
+                nbr_idx,
+                nbr_dist,
+            )
         else:
             radii[:n] = body_human
             if robot_visible:
                 radii[n] = body_robot
-            social_force_scene(pos, vel, human_goal[b], v_pref[b], radii, n, sf_a, sf_b, sf_ki,
-                               dt, new_vel)  # fmt: skip
+            social_force_scene(
+                pos, vel, human_goal[b], v_pref[b], radii, n, sf_a, sf_b, sf_ki, dt, new_vel
+            )
         for d in range(2):
             robot_vel[b, d] = robot_cmd[b, d]
             robot_pos[b, d] += robot_cmd[b, d] * dt
@@ -301,7 +363,10 @@ def _advance(
         if not (goal_shifts or end_goal_changes):
             continue
         for i in range(n):
-            gx, gy = human_goal[b, i, 0] - human_pos[b, i, 0], human_goal[b, i, 1] - human_pos[b, i, 1]
+            gx, gy = (
+                human_goal[b, i, 0] - human_pos[b, i, 0],
+                human_goal[b, i, 1] - human_pos[b, i, 1],
+            )
             remaining = np.sqrt(gx * gx + gy * gy)
             if goal_shifts:
                 for s in range(shift_threshold.shape[2]):
@@ -312,8 +377,15 @@ def _advance(
                             for c in range(shift_candidates.shape[3]):
                                 tmp[0] = human_goal[b, i, 0] + shift_candidates[b, i, s, c, 0]
                                 tmp[1] = human_goal[b, i, 1] + shift_candidates[b, i, s, c, 1]
-                                if _clear_of_others(tmp, i, robot_pos[b], robot_goal[b],
-                                                    human_pos[b], human_goal[b], min_sep):  # fmt: skip
+                                if _clear_of_others(
+                                    tmp,
+                                    i,
+                                    robot_pos[b],
+                                    robot_goal[b],
+                                    human_pos[b],
+                                    human_goal[b],
+                                    min_sep,
+                                ):
                                     human_goal[b, i, 0], human_goal[b, i, 1] = tmp[0], tmp[1]
                                     accepted = True
                                     break
@@ -328,8 +400,9 @@ def _advance(
                 accepted = False
                 for c in range(goal_candidates.shape[3]):
                     tmp[0], tmp[1] = goal_candidates[b, i, e, c, 0], goal_candidates[b, i, e, c, 1]
-                    if _clear_of_others(tmp, i, robot_pos[b], robot_goal[b], human_pos[b],
-                                        human_goal[b], min_sep):  # fmt: skip
+                    if _clear_of_others(
+                        tmp, i, robot_pos[b], robot_goal[b], human_pos[b], human_goal[b], min_sep
+                    ):
                         human_goal[b, i, 0], human_goal[b, i, 1] = tmp[0], tmp[1]
                         human_id[b, i] = next_id[b]
                         next_id[b] += 1
@@ -339,9 +412,23 @@ def _advance(
                     skipped[b] += 1
 
 
-_MUTABLE = ("robot_pos", "robot_vel", "robot_goal", "human_pos", "human_vel", "human_goal",
-            "v_pref", "human_id", "shift_threshold", "shift_pending", "shift_candidates",
-            "goal_candidates", "goal_changes", "next_id", "skipped_goal_events")  # fmt: skip
+_MUTABLE = (
+    "robot_pos",
+    "robot_vel",
+    "robot_goal",
+    "human_pos",
+    "human_vel",
+    "human_goal",
+    "v_pref",
+    "human_id",
+    "shift_threshold",
+    "shift_pending",
+    "shift_candidates",
+    "goal_candidates",
+    "goal_changes",
+    "next_id",
+    "skipped_goal_events",
+)
 
 
 def _advance_args(config: CrowdConfig) -> tuple:
@@ -416,12 +503,43 @@ def termination(state: CrowdState, config: CrowdConfig) -> Termination:
 
 @njit(cache=True)
 def _rollout(
-    robot_path, robot_pos, robot_vel, robot_goal, human_pos, human_vel, human_goal, v_pref,
-    human_id, shift_threshold, shift_pending, shift_candidates, goal_candidates, goal_changes,
-    next_id, skipped, out_robot, out_humans, out_ids, n_frames, model, robot_visible, dt,
-    orca_radius, body_human, body_robot, neighbor_dist, max_neighbors, time_horizon, goal_shifts,
-    end_goal_changes, goal_tolerance, min_sep, sf_a, sf_b, sf_ki,
-):  # fmt: skip
+    robot_path,
+    robot_pos,
+    robot_vel,
+    robot_goal,
+    human_pos,
+    human_vel,
+    human_goal,
+    v_pref,
+    human_id,
+    shift_threshold,
+    shift_pending,
+    shift_candidates,
+    goal_candidates,
+    goal_changes,
+    next_id,
+    skipped,
+    out_robot,
+    out_humans,
+    out_ids,
+    n_frames,
+    model,
+    robot_visible,
+    dt,
+    orca_radius,
+    body_human,
+    body_robot,
+    neighbor_dist,
+    max_neighbors,
+    time_horizon,
+    goal_shifts,
+    end_goal_changes,
+    goal_tolerance,
+    min_sep,
+    sf_a,
+    sf_b,
+    sf_ki,
+):
     """Advance every episode along robot_path (T+1, 2), recording frames 0..T; an episode stops
     (its n_frames fixed) at the first frame where the robot is within goal_tolerance of its goal."""
     bsz = robot_pos.shape[0]
@@ -441,11 +559,40 @@ def _rollout(
             break
         for d in range(2):
             cmd[:, d] = (robot_path[t + 1, d] - robot_path[t, d]) / dt
-        _advance(robot_pos, robot_vel, robot_goal, human_pos, human_vel, human_goal, v_pref,
-                 human_id, shift_threshold, shift_pending, shift_candidates, goal_candidates,
-                 goal_changes, next_id, skipped, cmd, model, robot_visible, dt, orca_radius,
-                 body_human, body_robot, neighbor_dist, max_neighbors, time_horizon, goal_shifts,
-                 end_goal_changes, goal_tolerance, min_sep, sf_a, sf_b, sf_ki)  # fmt: skip
+        _advance(
+            robot_pos,
+            robot_vel,
+            robot_goal,
+            human_pos,
+            human_vel,
+            human_goal,
+            v_pref,
+            human_id,
+            shift_threshold,
+            shift_pending,
+            shift_candidates,
+            goal_candidates,
+            goal_changes,
+            next_id,
+            skipped,
+            cmd,
+            model,
+            robot_visible,
+            dt,
+            orca_radius,
+            body_human,
+            body_robot,
+            neighbor_dist,
+            max_neighbors,
+            time_horizon,
+            goal_shifts,
+            end_goal_changes,
+            goal_tolerance,
+            min_sep,
+            sf_a,
+            sf_b,
+            sf_ki,
+        )
         for b in range(bsz):
             if active[b]:
                 out_robot[b, t + 1] = robot_pos[b]
@@ -489,6 +636,13 @@ def rollout(state: CrowdState, robot_path, config: CrowdConfig) -> Rollout:
     out_humans = np.zeros((bsz, t1, n, 2))
     out_ids = np.zeros((bsz, t1, n), dtype=np.int64)
     n_frames = np.zeros(bsz, dtype=np.int64)
-    _rollout(path, *(new[name] for name in _MUTABLE), out_robot, out_humans, out_ids, n_frames,
-             *_advance_args(config))  # fmt: skip
+    _rollout(
+        path,
+        *(new[name] for name in _MUTABLE),
+        out_robot,
+        out_humans,
+        out_ids,
+        n_frames,
+        *_advance_args(config),
+    )
     return Rollout(out_robot, out_humans, out_ids, n_frames, new["skipped_goal_events"])

@@ -63,7 +63,7 @@ def _linear_program1(lp, ld, line_no, radius, opt_x, opt_y, direction_opt, resul
 
 @njit(cache=True)
 def _linear_program2(lp, ld, n_lines, radius, opt_x, opt_y, direction_opt, result):
-    """Closest point to the optimisation velocity satisfying all lines; index of the first failure."""
+    """Closest point to the optimisation velocity within all lines; first failing line index."""
     if direction_opt:
         result[0] = opt_x * radius
         result[1] = opt_y * radius
@@ -231,8 +231,9 @@ def _invalid_argument(pos, vel, pref, radii, max_speeds):
 
 
 @njit(cache=True)
-def _orca_batch(pos, vel, pref, radii, max_speeds, time_step, neighbor_dist, max_neighbors,
-                time_horizon, out):  # fmt: skip
+def _orca_batch(
+    pos, vel, pref, radii, max_speeds, time_step, neighbor_dist, max_neighbors, time_horizon, out
+):
     """Validate, then orca_scene over a batch: pos, vel, pref, out (B, M, 2); radii, max_speeds
     (B, M). Returns _invalid_argument's code; ``out`` is filled only when it is -1."""
     bad = _invalid_argument(pos, vel, pref, radii, max_speeds)
@@ -243,8 +244,21 @@ def _orca_batch(pos, vel, pref, radii, max_speeds, time_step, neighbor_dist, max
     nbr_idx = np.empty(max(m, 1), dtype=np.int64)
     nbr_dist = np.empty(max(m, 1))
     for s in range(pos.shape[0]):
-        orca_scene(pos[s], vel[s], pref[s], radii[s], max_speeds[s], time_step, neighbor_dist,
-                   max_neighbors, time_horizon, out[s], work, nbr_idx, nbr_dist)  # fmt: skip
+        orca_scene(
+            pos[s],
+            vel[s],
+            pref[s],
+            radii[s],
+            max_speeds[s],
+            time_step,
+            neighbor_dist,
+            max_neighbors,
+            time_horizon,
+            out[s],
+            work,
+            nbr_idx,
+            nbr_dist,
+        )
     return -1
 
 
@@ -277,17 +291,24 @@ def orca_velocities(
     ------
     ValueError naming the argument on a wrong shape, a non-finite or a negative value.
     """
-    arrays = [np.ascontiguousarray(a, dtype=np.float64)
-              for a in (positions, velocities, pref_velocities, radii, max_speeds)]  # fmt: skip
+    arrays = [
+        np.ascontiguousarray(a, dtype=np.float64)
+        for a in (positions, velocities, pref_velocities, radii, max_speeds)
+    ]
     shape = arrays[0].shape
     if len(shape) < 2 or shape[-1] != 2:
         raise ValueError(f"positions: expected shape (..., M, 2), got {shape}")
     for k, arr in enumerate(arrays[1:], start=1):
         want = shape if k < 3 else shape[:-1]
         if arr.shape != want:
-            raise ValueError(f"{_ARGUMENTS[k]}: expected shape {want} like positions, got {arr.shape}")
-    for name, v in (("time_step", time_step), ("neighbor_dist", neighbor_dist),
-                    ("time_horizon", time_horizon)):  # fmt: skip
+            raise ValueError(
+                f"{_ARGUMENTS[k]}: expected shape {want} like positions, got {arr.shape}"
+            )
+    for name, v in (
+        ("time_step", time_step),
+        ("neighbor_dist", neighbor_dist),
+        ("time_horizon", time_horizon),
+    ):
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name}: must be a positive finite number, got {v}")
     if int(max_neighbors) != max_neighbors or max_neighbors < 0:

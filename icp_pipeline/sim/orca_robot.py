@@ -8,7 +8,9 @@ from icp_pipeline.sim.crowd import CrowdConfig, CrowdState
 from icp_pipeline.sim.orca import orca_velocities
 
 
-def orca_robot_velocity(state: CrowdState, config: CrowdConfig, max_speed: float = 1.0) -> np.ndarray:
+def orca_robot_velocity(
+    state: CrowdState, config: CrowdConfig, max_speed: float = 1.0
+) -> np.ndarray:
     """The robot's ORCA velocity (B, 2): humans' parameters, preferred velocity toward its goal.
 
     The humans' own velocities from the same call are discarded; they move by ``crowd.step``.
@@ -21,7 +23,15 @@ def orca_robot_velocity(state: CrowdState, config: CrowdConfig, max_speed: float
     radii = np.full(pos.shape[:2], config.orca_radius)
     speeds = np.concatenate([state.v_pref, np.full((state.batch_size, 1), max_speed)], axis=1)
     max_neighbors = pos.shape[1] - 1 if config.max_neighbors is None else config.max_neighbors
-    new = orca_velocities(pos, vel, pref, radii, speeds, time_step=config.time_step,
-                          neighbor_dist=config.neighbor_dist, max_neighbors=max_neighbors,
-                          time_horizon=config.time_horizon)  # fmt: skip
+    new = orca_velocities(
+        pos,
+        vel,
+        pref,
+        radii,
+        speeds,
+        time_step=config.time_step,
+        neighbor_dist=config.neighbor_dist,
+        max_neighbors=max_neighbors,
+        time_horizon=config.time_horizon,
+    )
     return new[:, -1]

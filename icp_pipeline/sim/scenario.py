@@ -69,7 +69,10 @@ def draw_clear_point(
         point = center_radius * np.array([np.cos(phi), np.sin(phi)]) + rng.uniform(
             -noise, noise, size=2
         )
-        if occupied.shape[0] == 0 or np.min(np.linalg.norm(occupied - point, axis=1)) >= min_separation:
+        if (
+            occupied.shape[0] == 0
+            or np.min(np.linalg.norm(occupied - point, axis=1)) >= min_separation
+        ):
             return point
     return None
 

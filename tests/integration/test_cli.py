@@ -12,8 +12,13 @@ FAST = ["predictor=cv", "humans=3", "ni=1", "cs=2", "progress=false"]
 
 
 def cli(*args, module="icp_pipeline", cwd=None):
-    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True,
-                          cwd=cwd or REPO_ROOT, timeout=600)  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", module, *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd or REPO_ROOT,
+        timeout=600,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -27,17 +32,42 @@ def job(tmp_path_factory):
 
 def test_job_folder_holds_every_artefact(job):
     job_dir, stdout = job
-    for name in ("config.yaml", "cases.parquet", "steps.parquet", "manifest.json",
-                 "logs/case_00000.mcap", "logs/case_00001.mcap"):  # fmt: skip
+    for name in (
+        "config.yaml",
+        "cases.parquet",
+        "steps.parquet",
+        "manifest.json",
+        "logs/case_00000.mcap",
+        "logs/case_00001.mcap",
+    ):
         assert (job_dir / name).is_file(), name
     cases = pd.read_parquet(job_dir / "cases.parquet")
-    for column in ("case", "seed", "outcome", "success", "nt", "pl", "itr", "sd", "cr", "min_dist",
-                   "infeasible_solves", "cache_uses", "method", "ni", "cs", "es", "humans"):  # fmt: skip
+    for column in (
+        "case",
+        "seed",
+        "outcome",
+        "success",
+        "nt",
+        "pl",
+        "itr",
+        "sd",
+        "cr",
+        "min_dist",
+        "infeasible_solves",
+        "cache_uses",
+        "method",
+        "ni",
+        "cs",
+        "es",
+        "humans",
+    ):
         assert column in cases.columns, column
     assert list(cases["case"]) == [0, 1]
     assert cases["success"].dtype == bool
     steps = pd.read_parquet(job_dir / "steps.parquet")
-    assert {"radius_tau1", "n_tau5", "mpc_status", "time_mpc", "time_simulate"} <= set(steps.columns)
+    assert {"radius_tau1", "n_tau5", "mpc_status", "time_mpc", "time_simulate"} <= set(
+        steps.columns
+    )
     assert "cr" in stdout and "sr" in stdout  # the metric table is printed
 
 
@@ -94,16 +124,30 @@ def test_installed_wheel_ships_its_configs(tmp_path):
     wheel_dir, target, work = tmp_path / "wheel", tmp_path / "site", tmp_path / "work"
     work.mkdir()
     pip = [sys.executable, "-m", "pip", "--quiet", "--disable-pip-version-check"]
-    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", str(REPO_ROOT), "-w",
-                    str(wheel_dir)], check=True, timeout=300, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [*pip, "wheel", "--no-deps", "--no-build-isolation", str(REPO_ROOT), "-w", str(wheel_dir)],
+        check=True,
+        timeout=300,
+        capture_output=True,
+    )
     wheel = next(wheel_dir.glob("icp_pipeline-*.whl"))
-    subprocess.run([*pip, "install", "--no-deps", "--target", str(target), str(wheel)], check=True,
-                   timeout=300, capture_output=True)  # fmt: skip
+    subprocess.run(
+        [*pip, "install", "--no-deps", "--target", str(target), str(wheel)],
+        check=True,
+        timeout=300,
+        capture_output=True,
+    )
     import os
 
     env = {**os.environ, "PYTHONPATH": str(target)}
-    out = subprocess.run([sys.executable, "-m", "icp_pipeline", *FAST, "cases=1", "record=none"],
-                         cwd=work, env=env, capture_output=True, text=True, timeout=600)  # fmt: skip
+    out = subprocess.run(
+        [sys.executable, "-m", "icp_pipeline", *FAST, "cases=1", "record=none"],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert out.returncode == 0, out.stderr
     assert "cr" in out.stdout
     assert list((work / "runs" / "default").glob("icp_*/cases.parquet"))

@@ -5,7 +5,7 @@ import pytest
 
 from icp_pipeline.conformal.quantile import radii_per_step
 from icp_pipeline.eval.runner import result_metrics, run_episode
-from icp_pipeline.methods import Acp, Icp, NominalMpc, OffCp, OrcaRobot
+from icp_pipeline.methods import Acp, EpisodeContext, Icp, NominalMpc, Observation, OffCp, OrcaRobot
 from icp_pipeline.methods.calibration import calibrate, calibration_config, calibration_state
 from icp_pipeline.plan import MpcConfig, ScpOsqpPlanner
 from icp_pipeline.plan.plan import Plan
@@ -53,8 +53,16 @@ def test_batched_calibration_equals_episodes_one_by_one(planner):
         real = step(real, [[0.5, 0.5]], CROWD)
     path = np.linspace(real.robot_pos[0], scenario.robot_goal, 50)
     predictor = ConstantVelocity()
-    batched = calibrate(real, path, predictor, config, cs=5, rng=np.random.default_rng(3),
-                        alpha=0.1, undersized="max")  # fmt: skip
+    batched = calibrate(
+        real,
+        path,
+        predictor,
+        config,
+        cs=5,
+        rng=np.random.default_rng(3),
+        alpha=0.1,
+        undersized="max",
+    )
     rng = np.random.default_rng(3)
     scores, valid = [], []
     for _ in range(5):
@@ -62,8 +70,9 @@ def test_batched_calibration_equals_episodes_one_by_one(planner):
         w = windows(sim.robot, sim.humans, sim.human_id, sim.n_frames, stride=3)
         scores.append(np.linalg.norm(predictor.predict(w.history, w.valid) - w.target, axis=-1))
         valid.append(w.target_valid)
-    one_by_one = radii_per_step(np.concatenate(scores).reshape(-1, 5),
-                                np.concatenate(valid).reshape(-1, 5), 0.1, "max")  # fmt: skip
+    one_by_one = radii_per_step(
+        np.concatenate(scores).reshape(-1, 5), np.concatenate(valid).reshape(-1, 5), 0.1, "max"
+    )
     np.testing.assert_array_equal(batched.radii, one_by_one.radii)
     np.testing.assert_array_equal(batched.n, one_by_one.n)
     assert batched.n[0] == 5 * 14 * 8  # 5 episodes x 14 windows x 8 humans, all valid
@@ -78,7 +87,9 @@ class FirstSolveOnly:
     def solve(self, start, goal, predictions, radii, previous=None):
         self.calls += 1
         if self.calls > 1:
-            return Plan("infeasible", np.repeat(start[None], 50, 0), np.zeros((49, 2)), np.inf, 1, 0.0)
+            return Plan(
+                "infeasible", np.repeat(start[None], 50, 0), np.zeros((49, 2)), np.inf, 1, 0.0
+            )
         positions = start + np.arange(50)[:, None] * np.array([0.0, 0.0])
         positions[1:4] += np.array([[0.1, 0.0], [0.2, 0.0], [0.3, 0.0]])
         positions[4:] = positions[3]
@@ -90,12 +101,10 @@ def test_cache_fallback_then_exhausted_cache_stands_still():
     method = NominalMpc(ConstantVelocity(), planner, "sse", DT)
     scenario = circle_crossing(3, case_rng(0, 0))
     state = from_scenarios([scenario], CROWD)
-    from icp_pipeline.methods.base import EpisodeContext, Observation
-
     method.reset(EpisodeContext(scenario.robot_goal, 3, CROWD, np.random.default_rng(0)))
     frames = [state]
     velocities, decisions = [], []
-    for t in range(52):
+    for _ in range(52):
         robot = np.stack([s.robot_pos[0] for s in frames])
         humans = np.stack([s.human_pos[0] for s in frames])
         ids = np.stack([s.human_id[0] for s in frames])
@@ -146,13 +155,15 @@ def test_offcp_radii_stay_fixed_and_acp_updates_every_frame(planner):
 
 @pytest.mark.parametrize(
     ("make", "key"),
-    [(lambda p: Icp(ConstantVelocity(), p, "pse", DT, ni=-1), "ni"),
-     (lambda p: Icp(ConstantVelocity(), p, "pse", DT, cs=0), "cs"),
-     (lambda p: Icp(ConstantVelocity(), p, "pse", DT, alpha=1.0), "alpha"),
-     (lambda p: Icp(ConstantVelocity(), p, "xse", DT), "es"),
-     (lambda p: Icp(ConstantVelocity(), p, "pse", DT, human_goals="psychic"), "human_goals"),
-     (lambda p: Acp(ConstantVelocity(), p, "pse", DT, aggregation="median"), "aggregation")],
-)  # fmt: skip
+    [
+        (lambda p: Icp(ConstantVelocity(), p, "pse", DT, ni=-1), "ni"),
+        (lambda p: Icp(ConstantVelocity(), p, "pse", DT, cs=0), "cs"),
+        (lambda p: Icp(ConstantVelocity(), p, "pse", DT, alpha=1.0), "alpha"),
+        (lambda p: Icp(ConstantVelocity(), p, "xse", DT), "es"),
+        (lambda p: Icp(ConstantVelocity(), p, "pse", DT, human_goals="psychic"), "human_goals"),
+        (lambda p: Acp(ConstantVelocity(), p, "pse", DT, aggregation="median"), "aggregation"),
+    ],
+)
 def test_bad_method_settings_name_the_key(planner, make, key):
     with pytest.raises(ValueError, match=key):
         make(planner)

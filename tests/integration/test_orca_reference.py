@@ -24,7 +24,9 @@ def _params(data):
 
 def _agents(data, lead):
     m = int(data["n_agents"])
-    return np.full(lead + (m,), float(data["radius"])), np.full(lead + (m,), float(data["max_speed"]))
+    return np.full(lead + (m,), float(data["radius"])), np.full(
+        lead + (m,), float(data["max_speed"])
+    )
 
 
 def one_step_errors(path):

@@ -24,7 +24,13 @@ def test_defaults_are_a_small_icp_experiment():
 
 def test_shorthands_fan_out_into_the_groups():
     cfg = composed("method=offcp", "cs=16", "alpha=0.1", "es=sse", "humans=7")
-    assert cfg["method"] == {"name": "offcp", "cs": 16, "alpha": 0.1, "es": "sse", "undersized": "max"}
+    assert cfg["method"] == {
+        "name": "offcp",
+        "cs": 16,
+        "alpha": 0.1,
+        "es": "sse",
+        "undersized": "max",
+    }
     assert cfg["scenario"]["humans"] == 7
     assert method_settings(cfg)["cs"] == 16
 
@@ -33,22 +39,36 @@ def test_shorthands_fan_out_into_the_groups():
 def test_table_rows_set_method_and_settings(row):
     cfg = composed(f"table_row={row}")
     validate(cfg)
-    expected = {"icp2": ("icp", 2, "pse"), "icp9": ("icp", 8, "sse"), "orca": ("orca", 8, "pse"),
-                "acp_w_sse": ("acp_w", 8, "sse")}[row]  # fmt: skip
+    expected = {
+        "icp2": ("icp", 2, "pse"),
+        "icp9": ("icp", 8, "sse"),
+        "orca": ("orca", 8, "pse"),
+        "acp_w_sse": ("acp_w", 8, "sse"),
+    }[row]
     assert (cfg["method"]["name"], cfg["cs"], cfg["es"]) == expected
 
 
 @pytest.mark.parametrize(
     ("override", "key"),
-    [("alpha=1.5", "alpha"), ("alpha=0", "alpha"), ("humans=0", "humans"), ("cs=0", "cs"),
-     ("ni=-1", "ni"), ("cases=0", "cases"), ("es=xse", "es"), ("shard.index=3", "shard.index")],
-)  # fmt: skip
+    [
+        ("alpha=1.5", "alpha"),
+        ("alpha=0", "alpha"),
+        ("humans=0", "humans"),
+        ("cs=0", "cs"),
+        ("ni=-1", "ni"),
+        ("cases=0", "cases"),
+        ("es=xse", "es"),
+        ("shard.index=3", "shard.index"),
+    ],
+)
 def test_bad_values_name_the_key(override, key):
     with pytest.raises(ConfigError, match=f"config key '{key}'"):
         validate(composed(override))
 
 
 def test_shards_partition_the_cases():
-    parts = [shard_cases(composed("cases=10", "shard.count=3", f"shard.index={i}")) for i in range(3)]
+    parts = [
+        shard_cases(composed("cases=10", "shard.count=3", f"shard.index={i}")) for i in range(3)
+    ]
     assert sorted(sum(parts, [])) == list(range(10))
     assert parts[1] == [1, 4, 7]

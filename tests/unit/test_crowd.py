@@ -29,8 +29,9 @@ def test_termination_flags_on_hand_built_states():
     # collision takes precedence over reaching the goal, timeout over both
     both = two_body_state((9.7, 0.0), (9.7, 0.5), cfg)
     assert termination(both, cfg).collision[0] and not termination(both, cfg).reached[0]
-    late = initial_state([[9.7, 0.0]], [[10.0, 0.0]], [[[9.7, 0.5]]], [[[0, 0]]], [[1.0]], cfg,
-                         step=cfg.max_steps)  # fmt: skip
+    late = initial_state(
+        [[9.7, 0.0]], [[10.0, 0.0]], [[[9.7, 0.5]]], [[[0, 0]]], [[1.0]], cfg, step=cfg.max_steps
+    )
     flags = termination(late, cfg)
     assert flags.timeout[0] and not flags.collision[0] and not flags.reached[0]
     assert cfg.max_steps == 196
@@ -59,8 +60,14 @@ def test_humans_react_to_a_visible_robot_only():
 
 def test_social_force_head_on_agents_never_overlap_and_both_progress():
     cfg = CrowdConfig(human_model="social_force", robot_visible=False)
-    state = initial_state([[0.0, 20.0]], [[0.0, 20.0]], [[[-4.0, 0.05], [4.0, -0.05]]],
-                          [[[4.0, 0.0], [-4.0, 0.0]]], [[1.0, 1.0]], cfg)  # fmt: skip
+    state = initial_state(
+        [[0.0, 20.0]],
+        [[0.0, 20.0]],
+        [[[-4.0, 0.05], [4.0, -0.05]]],
+        [[[4.0, 0.0], [-4.0, 0.0]]],
+        [[1.0, 1.0]],
+        cfg,
+    )
     min_gap = np.inf
     for _ in range(80):
         state = step(state, [[0.0, 0.0]], cfg)
@@ -89,10 +96,17 @@ def test_goal_shifts_fire_exactly_when_remaining_distance_falls_below_threshold(
         assert np.all(remaining[waiting] >= thr[waiting])
         shifted = fired.any(axis=2)
         assert np.all((new.human_goal != state.human_goal).any(axis=-1) <= shifted)
-        for bb, ii in zip(*np.nonzero(shifted & (new.human_goal != state.human_goal).any(-1))):
-            others = np.vstack([new.robot_pos[bb], new.robot_goal[bb],
-                                np.delete(new.human_pos[bb], ii, 0),
-                                np.delete(new.human_goal[bb], ii, 0)])  # fmt: skip
+        for bb, ii in zip(
+            *np.nonzero(shifted & (new.human_goal != state.human_goal).any(-1)), strict=True
+        ):
+            others = np.vstack(
+                [
+                    new.robot_pos[bb],
+                    new.robot_goal[bb],
+                    np.delete(new.human_pos[bb], ii, 0),
+                    np.delete(new.human_goal[bb], ii, 0),
+                ]
+            )
             assert np.linalg.norm(others - new.human_goal[bb, ii], axis=1).min() >= 1.05
         state = new
     moved = np.linalg.norm(state.human_goal - goals0, axis=-1) > 0
@@ -102,8 +116,15 @@ def test_goal_shifts_fire_exactly_when_remaining_distance_falls_below_threshold(
 
 def test_end_goal_change_gives_a_new_id():
     cfg = CrowdConfig(end_goal_changes=True, robot_visible=False)
-    state = initial_state([[0.0, 20.0]], [[0.0, 20.0]], [[[0.0, 0.0]]], [[[1.0, 0.0]]], [[1.0]],
-                          cfg, np.random.default_rng(0))  # fmt: skip
+    state = initial_state(
+        [[0.0, 20.0]],
+        [[0.0, 20.0]],
+        [[[0.0, 0.0]]],
+        [[[1.0, 0.0]]],
+        [[1.0]],
+        cfg,
+        np.random.default_rng(0),
+    )
     for _ in range(8):
         state = step(state, [[0.0, 0.0]], cfg)
     assert state.human_id[0, 0] == 1 and state.next_id[0] == 2
@@ -140,9 +161,13 @@ def test_rollout_stops_when_robot_reaches_goal():
 
 @pytest.mark.parametrize(
     ("kwargs", "key"),
-    [({"human_model": "boids"}, "human_model"), ({"time_step": 0.0}, "time_step"),
-     ({"max_neighbors": -2}, "max_neighbors"), ({"orca_radius": -1.0}, "orca_radius")],
-)  # fmt: skip
+    [
+        ({"human_model": "boids"}, "human_model"),
+        ({"time_step": 0.0}, "time_step"),
+        ({"max_neighbors": -2}, "max_neighbors"),
+        ({"orca_radius": -1.0}, "orca_radius"),
+    ],
+)
 def test_bad_config_names_the_key(kwargs, key):
     with pytest.raises(ValueError, match=key):
         CrowdConfig(**kwargs)
@@ -155,7 +180,9 @@ def test_bad_state_and_command_name_the_argument():
     with pytest.raises(ValueError, match="v_pref"):
         initial_state([[0, 0]], [[1, 1]], [[[0, 1]]], [[[0, 2]]], [[-1.0]], cfg)
     with pytest.raises(ValueError, match="rng"):
-        initial_state([[0, 0]], [[1, 1]], [[[0, 1]]], [[[0, 2]]], [[1.0]], CrowdConfig(goal_shifts=True))
+        initial_state(
+            [[0, 0]], [[1, 1]], [[[0, 1]]], [[[0, 2]]], [[1.0]], CrowdConfig(goal_shifts=True)
+        )
     state = from_scenarios([circle_crossing(3, case_rng(0, 0))], cfg)
     with pytest.raises(ValueError, match="robot_velocity"):
         step(state, [[np.nan, 0.0]], cfg)

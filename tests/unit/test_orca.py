@@ -71,7 +71,7 @@ def test_max_neighbors_limits_the_avoided_agents():
 )
 def test_bad_input_names_the_argument(rng, argument, change):
     names = ["positions", "velocities", "pref_velocities", "radii", "max_speeds"]
-    arrays = dict(zip(names, random_scenes(rng, 2, 4)))
+    arrays = dict(zip(names, random_scenes(rng, 2, 4), strict=True))
     arrays[argument] = change(arrays[argument])
     with pytest.raises(ValueError, match=argument):
         orca_velocities(*arrays.values(), **PARAMS)

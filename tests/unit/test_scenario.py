@@ -13,7 +13,7 @@ def test_rejection_rule_and_antipodal_goals(n):
         assert np.isclose(np.linalg.norm(sc.robot_start), 6.0)
         assert np.all((sc.v_pref >= 0.5) & (sc.v_pref <= 1.5))
         points = np.vstack([sc.robot_start, sc.robot_goal])
-        for start, goal in zip(sc.human_starts, sc.human_goals):
+        for start, goal in zip(sc.human_starts, sc.human_goals, strict=True):
             # every start (and so its antipodal goal) clears all earlier agents' starts and goals
             assert np.min(np.linalg.norm(points - start, axis=1)) >= 1.05
             points = np.vstack([points, start, goal])
