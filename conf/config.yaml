@@ -28,7 +28,7 @@ progress: true      # progress bar
 shard:
   index: 0          # this job runs the cases k with k % count == index
   count: 1
-run_name: ${method.name}_${es}_h${humans}_ni${ni}_cs${cs}_a${alpha}_${predictor.name}_${simulator.name}_${planner.name}_s${seed}
+run_name: ${method.name}_${es}_h${humans}_ni${ni}_cs${cs}_a${alpha}_${predictor.name}_${simulator.name}_${planner.name}_s${seed}${shard_suffix:${shard.index},${shard.count}}
 
 hydra:
   run:

@@ -23,6 +23,14 @@ CONFIG_PATH = (
 )
 
 
+def shard_suffix(index: int, count: int) -> str:
+    """The job folder's suffix of a shard: shards of one configuration get folders of their own."""
+    return "" if count == 1 else f"_shard{index}of{count}"
+
+
+OmegaConf.register_new_resolver("shard_suffix", shard_suffix, replace=True)
+
+
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
 def main(cfg: DictConfig) -> None:
     plain = OmegaConf.to_container(cfg, resolve=True)

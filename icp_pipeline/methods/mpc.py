@@ -53,6 +53,7 @@ class MpcMethod:
             self.plan(observation, decision)
         here = observation.state.robot_pos[0]
         if self.cache.positions is not None:
+            self.cache.positions[0] = here  # the plan in force starts where the robot is
             decision.plan = self.cache.positions.copy()
         decision.velocity, decision.cache_exhausted = self.cache.next_velocity(here)
         return decision

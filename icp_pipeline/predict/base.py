@@ -47,6 +47,6 @@ def check_input(history: object, valid: object) -> tuple[np.ndarray, np.ndarray]
     if mask.dtype != np.bool_:
         raise ValueError(f"valid: expected dtype bool, got {mask.dtype}")
     hist = hist.astype(np.float64, copy=False)
-    if not np.all(np.isfinite(hist[mask])):
+    if np.any(mask & ~np.isfinite(hist).all(axis=-1)):
         raise ValueError("history: every valid entry must be finite")
     return hist, mask

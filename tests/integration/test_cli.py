@@ -151,3 +151,37 @@ def test_installed_wheel_ships_its_configs(tmp_path):
     assert out.returncode == 0, out.stderr
     assert "cr" in out.stdout
     assert list((work / "runs" / "default").glob("icp_*/cases.parquet"))
+
+
+def test_design_command_sweeps_four_job_folders(tmp_path):
+    out = cli("method=icp", "ni=3", "cs=8", "-m", "humans=5,10,15,20", "cases=1", "progress=false",
+              f"hydra.sweep.dir={tmp_path}")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    folders = sorted(p.parent for p in tmp_path.glob("*/cases.parquet"))
+    assert [pd.read_parquet(f / "cases.parquet")["humans"].item() for f in folders] == [
+        10,
+        15,
+        20,
+        5,
+    ]
+    for folder in folders:
+        for name in ("config.yaml", "steps.parquet", "manifest.json", "logs/case_00000.mcap"):
+            assert (folder / name).is_file(), folder / name
+        assert pd.read_parquet(folder / "cases.parquet")["predictor"].item() == "transformer"
+
+
+@pytest.mark.parametrize("launcher", ["joblib", "submitit_local"])
+def test_launchers_run_shards_that_merge_into_all_cases(tmp_path, launcher):
+    out = cli(*FAST, "cases=3", "record=none", "shard.count=2", f"launcher={launcher}",
+              f"hydra.sweep.dir={tmp_path}", "-m", "shard.index=0,1")  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    tables = [pd.read_parquet(p) for p in sorted(tmp_path.glob("*shard*/cases.parquet"))]
+    assert [sorted(t["case"]) for t in tables] == [[0, 2], [1]]
+    merged = pd.concat(tables).sort_values("case")
+    single = tmp_path / "single"
+    assert cli(*FAST, "cases=3", "record=none", f"hydra.run.dir={single}").returncode == 0
+    expected = pd.read_parquet(single / "cases.parquet")
+    pd.testing.assert_frame_equal(
+        merged.drop(columns=["wall_time", "plan_time_mean"]).reset_index(drop=True),
+        expected.drop(columns=["wall_time", "plan_time_mean"]),
+    )

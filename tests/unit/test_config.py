@@ -4,6 +4,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+import icp_pipeline.__main__  # noqa: F401  (registers the config resolvers)
 from icp_pipeline.instantiate import ConfigError, method_settings, shard_cases, validate
 
 from ..conftest import REPO_ROOT
@@ -72,3 +73,9 @@ def test_shards_partition_the_cases():
     ]
     assert sorted(sum(parts, [])) == list(range(10))
     assert parts[1] == [1, 4, 7]
+
+
+def test_shards_get_job_folders_of_their_own():
+    assert composed()["run_name"].endswith("_s0")
+    sharded = composed("shard.count=2", "shard.index=1")["run_name"]
+    assert sharded.endswith("_s0_shard1of2")
