@@ -267,42 +267,16 @@ def _clear_of_others(point, i, robot_pos, robot_goal, human_pos, human_goal, min
 
 
 @njit(cache=True)
-def _advance(
-    robot_pos,
-    robot_vel,
-    robot_goal,
-    human_pos,
-    human_vel,
-    human_goal,
-    v_pref,
-    human_id,
-    shift_threshold,
-    shift_pending,
-    shift_candidates,
-    goal_candidates,
-    goal_changes,
-    next_id,
-    skipped,
-    robot_cmd,
-    model,
-    robot_visible,
-    dt,
-    orca_radius,
-    body_human,
-    body_robot,
-    neighbor_dist,
-    max_neighbors,
-    time_horizon,
-    goal_shifts,
-    end_goal_changes,
-    goal_tolerance,
-    min_sep,
-    sf_a,
-    sf_b,
-    sf_ki,
-):
-    """One step of every episode, in place. Shapes as in CrowdState; robot_cmd (B, 2); model 0 =
-    ORCA, 1 = social force. Humans' new velocities come from the pre-move state of everyone."""
+def _advance(arrays, robot_cmd, params):
+    """One step of every episode, in place. ``arrays``: the CrowdState arrays in _MUTABLE order;
+    robot_cmd (B, 2); ``params``: _advance_params(config). Humans' new velocities come from the
+    pre-move state of everyone."""
+    (robot_pos, robot_vel, robot_goal, human_pos, human_vel, human_goal, v_pref, human_id,
+     shift_threshold, shift_pending, shift_candidates, goal_candidates, goal_changes, next_id,
+     skipped) = arrays  # fmt: skip
+    (model, robot_visible, dt, orca_radius, body_human, body_robot, neighbor_dist, max_neighbors,
+     time_horizon, goal_shifts, end_goal_changes, goal_tolerance, min_sep, sf_a, sf_b,
+     sf_ki) = params  # fmt: skip
     bsz, n = human_pos.shape[0], human_pos.shape[1]
     m = n + 1 if robot_visible else n
     pos = np.empty((m, 2))
@@ -431,7 +405,8 @@ _MUTABLE = (
 )
 
 
-def _advance_args(config: CrowdConfig) -> tuple:
+def _advance_params(config: CrowdConfig) -> tuple:
+    """The scalar settings of _advance, in its order (model: 0 ORCA, 1 social force)."""
     return (
         HUMAN_MODELS.index(config.human_model),
         config.robot_visible,
@@ -463,7 +438,7 @@ def step(state: CrowdState, robot_velocity, config: CrowdConfig) -> CrowdState:
     if not np.all(np.isfinite(cmd)):
         raise ValueError("robot_velocity: all values must be finite")
     new = {name: getattr(state, name).copy() for name in _MUTABLE}
-    _advance(*(new[name] for name in _MUTABLE), cmd, *_advance_args(config))
+    _advance(tuple(new[name] for name in _MUTABLE), cmd, _advance_params(config))
     return CrowdState(step=state.step + 1, **new)
 
 
@@ -502,46 +477,12 @@ def termination(state: CrowdState, config: CrowdConfig) -> Termination:
 
 
 @njit(cache=True)
-def _rollout(
-    robot_path,
-    robot_pos,
-    robot_vel,
-    robot_goal,
-    human_pos,
-    human_vel,
-    human_goal,
-    v_pref,
-    human_id,
-    shift_threshold,
-    shift_pending,
-    shift_candidates,
-    goal_candidates,
-    goal_changes,
-    next_id,
-    skipped,
-    out_robot,
-    out_humans,
-    out_ids,
-    n_frames,
-    model,
-    robot_visible,
-    dt,
-    orca_radius,
-    body_human,
-    body_robot,
-    neighbor_dist,
-    max_neighbors,
-    time_horizon,
-    goal_shifts,
-    end_goal_changes,
-    goal_tolerance,
-    min_sep,
-    sf_a,
-    sf_b,
-    sf_ki,
-):
+def _rollout(robot_path, arrays, out_robot, out_humans, out_ids, n_frames, params):
     """Advance every episode along robot_path (T+1, 2), recording frames 0..T; an episode stops
-    (its n_frames fixed) at the first frame where the robot is within goal_tolerance of its goal."""
+    (its n_frames fixed) at the first frame where the robot is within goal_tolerance of its goal.
+    ``arrays`` and ``params`` as in _advance; out_* (B, T+1, ...) and n_frames (B,) are filled."""
+    robot_pos, robot_goal, human_pos, human_id = arrays[0], arrays[2], arrays[3], arrays[7]
+    dt, goal_tolerance = params[2], params[11]
     bsz = robot_pos.shape[0]
     n_steps = robot_path.shape[0] - 1
     cmd = np.empty((bsz, 2))
@@ -559,40 +500,7 @@ def _rollout(
             break
         for d in range(2):
             cmd[:, d] = (robot_path[t + 1, d] - robot_path[t, d]) / dt
-        _advance(
-            robot_pos,
-            robot_vel,
-            robot_goal,
-            human_pos,
-            human_vel,
-            human_goal,
-            v_pref,
-            human_id,
-            shift_threshold,
-            shift_pending,
-            shift_candidates,
-            goal_candidates,
-            goal_changes,
-            next_id,
-            skipped,
-            cmd,
-            model,
-            robot_visible,
-            dt,
-            orca_radius,
-            body_human,
-            body_robot,
-            neighbor_dist,
-            max_neighbors,
-            time_horizon,
-            goal_shifts,
-            end_goal_changes,
-            goal_tolerance,
-            min_sep,
-            sf_a,
-            sf_b,
-            sf_ki,
-        )
+        _advance(arrays, cmd, params)
         for b in range(bsz):
             if active[b]:
                 out_robot[b, t + 1] = robot_pos[b]
@@ -636,13 +544,6 @@ def rollout(state: CrowdState, robot_path, config: CrowdConfig) -> Rollout:
     out_humans = np.zeros((bsz, t1, n, 2))
     out_ids = np.zeros((bsz, t1, n), dtype=np.int64)
     n_frames = np.zeros(bsz, dtype=np.int64)
-    _rollout(
-        path,
-        *(new[name] for name in _MUTABLE),
-        out_robot,
-        out_humans,
-        out_ids,
-        n_frames,
-        *_advance_args(config),
-    )
+    arrays = tuple(new[name] for name in _MUTABLE)
+    _rollout(path, arrays, out_robot, out_humans, out_ids, n_frames, _advance_params(config))
     return Rollout(out_robot, out_humans, out_ids, n_frames, new["skipped_goal_events"])
