@@ -13,27 +13,33 @@ import torch
 from common import median_time, print_table
 
 from icp_pipeline.predict import ConstantVelocity, TransformerPredictor, windows
-from icp_pipeline.sim import CrowdConfig, case_rng, circle_crossing, from_scenarios, rollout
+from icp_pipeline.sim import (
+    CrowdConfig,
+    Rollout,
+    case_rng,
+    circle_crossing,
+    from_scenarios,
+    rollout,
+)
 
 TARGET_MS = {112: 5.0}
 
 
-def icp_windows() -> tuple[np.ndarray, np.ndarray]:
-    """The windows of one ICP iteration: history (112, 11, 5, 2), valid (112, 11, 5)."""
+def icp_rollout() -> Rollout:
+    """8 calibration episodes of 49 steps, 10 humans (one ICP iteration's simulation)."""
     cfg = CrowdConfig(goal_shifts=True)
     state = from_scenarios([circle_crossing(10, case_rng(0, 0))] * 8, cfg, np.random.default_rng(0))
-    path = np.linspace(state.robot_pos[0], state.robot_goal[0], 50)
-    rec = rollout(state, path, cfg)
-    win = windows(rec.robot, rec.humans, rec.human_id, rec.n_frames, stride=3)
-    return win.history, win.valid
+    return rollout(state, np.linspace(state.robot_pos[0], state.robot_goal[0], 50), cfg)
 
 
 def main() -> None:
     torch.set_num_threads(1)
-    history, valid = icp_windows()
+    rec = icp_rollout()
+    build = lambda: windows(rec.robot, rec.humans, rec.human_id, rec.n_frames, stride=3)  # noqa: E731
+    history, valid = build()[:2]
     assert history.shape == (112, 11, 5, 2), history.shape
+    rows = [["windows(): 8 episodes -> 112 scenes", 1e3 * median_time(build, repeat=300), "-", "-"]]
     predictors = {"cv": ConstantVelocity(), "transformer": TransformerPredictor.from_checkpoint()}
-    rows = []
     for name, predictor in predictors.items():
         for scenes in (1, 112):
             h, v = history[:scenes], valid[:scenes]

@@ -12,62 +12,16 @@ problem is DPP (only ``cp.Parameter`` values change between solves), compiled on
 
 from __future__ import annotations
 
-import time
-
 import cvxpy as cp
 import numpy as np
 
 from icp_pipeline.plan.config import MpcConfig
-from icp_pipeline.plan.plan import Plan
-from icp_pipeline.plan.problem import Problem, make_problem, velocity_faces
-from icp_pipeline.plan.scp import run_scp
+from icp_pipeline.plan.problem import Problem, velocity_faces
+from icp_pipeline.plan.scp import ScpPlanner
 
 __all__ = ["CvxpyPlanner"]
 
 _ACCEPTED = (cp.OPTIMAL, cp.OPTIMAL_INACCURATE)
-
-
-class CvxpyPlanner:
-    """MPC planner of SPEC §3 solved by SCP with cvxpy + CLARABEL (the reference).
-
-    Parameters
-    ----------
-    config : MpcConfig, optional
-    """
-
-    def __init__(self, config: MpcConfig | None = None) -> None:
-        self.config = config if config is not None else MpcConfig()
-        self._qps: dict[tuple[int, bool], _CvxpySubproblem] = {}
-
-    def solve(
-        self,
-        start: np.ndarray,
-        goal: np.ndarray,
-        predictions: np.ndarray,
-        radii: np.ndarray,
-        previous: Plan | None = None,
-    ) -> Plan:
-        """Same contract as ``ScpOsqpPlanner.solve``.
-
-        Parameters
-        ----------
-        start, goal : ndarray, shape (2,)
-        predictions : ndarray, shape (N, T_pred, 2)
-        radii : ndarray, shape (T_pred,)
-        previous : Plan, optional
-
-        Returns
-        -------
-        Plan
-        """
-        started = time.perf_counter()
-        problem = make_problem(self.config, start, goal, predictions, radii, previous)
-        key = (problem.n_humans, problem.previous is not None)
-        if key not in self._qps:
-            self._qps[key] = _CvxpySubproblem(self.config, *key)
-        qp = self._qps[key]
-        qp.bind(problem)
-        return run_scp(qp, problem, self.config, started)
 
 
 class _CvxpySubproblem:
@@ -140,3 +94,14 @@ class _CvxpySubproblem:
     def duals(self) -> None:
         """CLARABEL needs no warm start: plans from the reference carry no duals."""
         return None
+
+
+class CvxpyPlanner(ScpPlanner):
+    """MPC planner of SPEC §3 solved by SCP with cvxpy + CLARABEL (the reference).
+
+    Parameters
+    ----------
+    config : MpcConfig, optional
+    """
+
+    subproblem = _CvxpySubproblem

@@ -27,17 +27,14 @@ the QP's solution and OSQP is skipped.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import osqp
 import scipy.sparse as sp
 from scipy.linalg import cho_solve_banded, cholesky_banded
 
 from icp_pipeline.plan.config import MpcConfig
-from icp_pipeline.plan.plan import Plan
-from icp_pipeline.plan.problem import Problem, make_problem, velocity_faces
-from icp_pipeline.plan.scp import run_scp
+from icp_pipeline.plan.problem import Problem, velocity_faces
+from icp_pipeline.plan.scp import ScpPlanner
 
 __all__ = ["ScpOsqpPlanner"]
 
@@ -47,64 +44,6 @@ _INFINITY = osqp.constant("OSQP_INFTY")
 _RHO = 0.1
 # Half-bandwidth of P in the interleaved layout: second differences reach two points (4 entries).
 _BANDS = 4
-
-
-class ScpOsqpPlanner:
-    """MPC planner of SPEC §3 solved by SCP with OSQP.
-
-    One OSQP solver is set up per (number of humans, regularised or not) on first use and
-    reused: later solves update q, l, u and the collision entries of A only. A solve is a pure
-    function of its arguments (bit for bit): the solver's iterates and step size are reset at
-    every call, from ``previous`` (positions and duals) when given.
-
-    Parameters
-    ----------
-    config : MpcConfig, optional
-    """
-
-    def __init__(self, config: MpcConfig | None = None) -> None:
-        self.config = config if config is not None else MpcConfig()
-        self._qps: dict[tuple[int, bool], _OsqpSubproblem] = {}
-
-    def solve(
-        self,
-        start: np.ndarray,
-        goal: np.ndarray,
-        predictions: np.ndarray,
-        radii: np.ndarray,
-        previous: Plan | None = None,
-    ) -> Plan:
-        """Plan from ``start`` toward ``goal`` around the predicted humans.
-
-        Parameters
-        ----------
-        start, goal : ndarray, shape (2,)
-        predictions : ndarray, shape (N, T_pred, 2)
-            ``predictions[i, tau - 1]`` is human i's predicted position at t + tau.
-        radii : ndarray, shape (T_pred,)
-            Conformal margins per prediction step, >= 0. Only steps 1..n_collision_steps are
-            constrained; +inf there makes the problem infeasible (when N > 0).
-        previous : Plan, optional
-            Plan of the same H to regularise toward and warm-start from.
-
-        Returns
-        -------
-        Plan
-            ``status`` is "solved", "max_iter" or "infeasible"; never raises for infeasibility.
-
-        Raises
-        ------
-        ValueError
-            On a wrong shape, a negative or NaN radius, or non-finite positions.
-        """
-        started = time.perf_counter()
-        problem = make_problem(self.config, start, goal, predictions, radii, previous)
-        key = (problem.n_humans, problem.previous is not None)
-        if key not in self._qps:
-            self._qps[key] = _OsqpSubproblem(self.config, *key)
-        qp = self._qps[key]
-        qp.bind(problem)
-        return run_scp(qp, problem, self.config, started)
 
 
 class _OsqpSubproblem:
@@ -235,3 +174,19 @@ class _OsqpSubproblem:
     def duals(self) -> np.ndarray:
         """Dual variables of the last solved QP, shape (HF + NC,)."""
         return self._duals
+
+
+class ScpOsqpPlanner(ScpPlanner):
+    """MPC planner of SPEC §3 solved by SCP with OSQP.
+
+    One OSQP solver is set up per (number of humans, regularised or not) on first use and
+    reused: later solves update q, l, u and the collision entries of A only. A solve is a pure
+    function of its arguments (bit for bit): the solver's iterates and step size are reset at
+    every call, from ``previous`` (positions and duals) when given.
+
+    Parameters
+    ----------
+    config : MpcConfig, optional
+    """
+
+    subproblem = _OsqpSubproblem

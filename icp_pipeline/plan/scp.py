@@ -22,17 +22,22 @@ from icp_pipeline.plan.problem import (
     escape_guess,
     infeasible_plan,
     linearise,
+    make_problem,
     max_violation,
     objective,
     rollout,
     straight_line_guess,
 )
 
-__all__ = ["ConvexSubproblem", "run_scp"]
+__all__ = ["ConvexSubproblem", "ScpPlanner", "run_scp"]
 
 
 class ConvexSubproblem(Protocol):
-    """One QP backend, already bound to a ``Problem`` (start, goal, previous plan)."""
+    """One QP backend, bound to a ``Problem`` (start, goal, previous plan) before solving."""
+
+    def bind(self, problem: Problem) -> None:
+        """Take the problem's start, goal and previous plan into the QP data."""
+        ...
 
     def solve(
         self, normals: np.ndarray, lower: np.ndarray, point: np.ndarray, fresh: bool
@@ -59,6 +64,58 @@ class ConvexSubproblem(Protocol):
     def duals(self) -> np.ndarray | None:
         """Dual variables (M,) of the last solved QP, for ``Plan.duals``; None if unavailable."""
         ...
+
+
+class ScpPlanner:
+    """The Planner of SPEC §3 over one QP backend: validates the problem, keeps one backend
+    subproblem per (number of humans, regularised or not), runs the SCP loop. Subclasses name
+    the backend in ``subproblem`` (a class taking (config, n_humans, regularised))."""
+
+    subproblem: type
+
+    def __init__(self, config: MpcConfig | None = None) -> None:
+        self.config = config if config is not None else MpcConfig()
+        self._qps: dict[tuple[int, bool], ConvexSubproblem] = {}
+
+    def solve(
+        self,
+        start: np.ndarray,
+        goal: np.ndarray,
+        predictions: np.ndarray,
+        radii: np.ndarray,
+        previous: Plan | None = None,
+    ) -> Plan:
+        """Plan from ``start`` toward ``goal`` around the predicted humans.
+
+        Parameters
+        ----------
+        start, goal : ndarray, shape (2,)
+        predictions : ndarray, shape (N, T_pred, 2)
+            ``predictions[i, tau - 1]`` is human i's predicted position at t + tau.
+        radii : ndarray, shape (T_pred,)
+            Conformal margins per prediction step, >= 0. Only steps 1..n_collision_steps are
+            constrained; +inf there makes the problem infeasible (when N > 0).
+        previous : Plan, optional
+            Plan of the same H to regularise toward and warm-start from.
+
+        Returns
+        -------
+        Plan
+            ``status`` is "solved", "max_iter" or "infeasible"; never raises for infeasibility.
+
+        Raises
+        ------
+        ValueError
+            On a wrong shape, a negative or NaN radius, or non-finite positions.
+        """
+        started = time.perf_counter()
+        problem = make_problem(self.config, start, goal, predictions, radii, previous)
+        key = (problem.n_humans, problem.previous is not None)
+        if key not in self._qps:
+            self._qps[key] = self.subproblem(self.config, *key)
+        qp = self._qps[key]
+        qp.bind(problem)
+        return run_scp(qp, problem, self.config, started)
 
 
 def run_scp(qp: ConvexSubproblem, problem: Problem, config: MpcConfig, started: float) -> Plan:

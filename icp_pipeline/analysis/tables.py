@@ -1,0 +1,527 @@
+"""Job folders into one table of cases, and the paper's Table 1 layout (SPEC §8, §9).
+
+A *job folder* is any folder holding a ``cases.parquet`` (one row per case) written by
+``python -m icp_pipeline``; ``steps.parquet`` beside it holds one row per planning step. A
+*configuration* is one value of :data:`CONFIG_COLUMNS`: cases of one configuration found in
+several job folders (shards) are merged, and a case found twice (e.g. the ORCA robot run once per
+execution scheme, which it ignores) is kept once.
+
+Shapes: ``cases`` has one row per (configuration, case); ``steps`` one row per planning step of
+the kept cases; the summary and Table 1 one row per configuration.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from icp_pipeline.eval.metrics import AGGREGATED_METRICS, aggregate
+
+__all__ = [
+    "BEST",
+    "CONFIG_COLUMNS",
+    "STAGES",
+    "AnalysisInputError",
+    "Runs",
+    "config_labels",
+    "find_jobs",
+    "load_runs",
+    "pair_cases",
+    "paper_order",
+    "summarise",
+    "table1",
+    "table1_latex",
+    "table1_markdown",
+    "write_table1",
+]
+
+CONFIG_COLUMNS: tuple[str, ...] = (
+    "method",
+    "es",
+    "ni",
+    "cs",
+    "alpha",
+    "humans",
+    "predictor",
+    "simulator",
+    "planner",
+    "human_goals",
+    "seed",
+)
+"""Columns of ``cases.parquet`` that identify a configuration (``seed`` is the base seed)."""
+
+STAGES: tuple[str, ...] = (
+    "predict",
+    "simulate",
+    "predict_calibration",
+    "quantile",
+    "mpc",
+    "orca",
+)
+"""Planning-time stages of ``steps.parquet`` (columns ``time_<stage>``, seconds)."""
+
+METHOD_LABELS = {
+    "orca": "ORCA",
+    "nominal": "Nominal",
+    "offcp": "OffCP",
+    "acp_a": "ACP-A",
+    "acp_w": "ACP-W",
+    "icp": "ICP",
+}
+_METHOD_RANK = {name: k for k, name in enumerate(METHOD_LABELS)}
+_ES_RANK = {"-": 0, "pse": 1, "sse": 2}
+
+BEST: dict[str, str] = {"sr": "max", "itr": "min", "sd": "max", "pl": "min", "nt": "min", "cr": "max"}
+"""Direction of "better" per Table-1 metric; best values are marked per execution scheme."""
+
+TABLE_METRICS: tuple[str, ...] = ("sr", "itr", "sd", "pl", "nt", "cr")  # the paper's column order
+DECIMALS = 2  # the paper's precision; best marks compare values at this precision
+_REQUIRED = ("case", "success", *CONFIG_COLUMNS, *AGGREGATED_METRICS)
+
+
+class AnalysisInputError(ValueError):
+    """A path given to the analysis is missing, holds no job folder or no cases."""
+
+
+# --------------------------------------------------------------------------- loading
+
+
+def find_jobs(paths: Iterable[str | Path]) -> list[Path]:
+    """Job folders (folders holding ``cases.parquet``) at or under each path.
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        Job folders or parents of job folders (searched recursively).
+
+    Returns
+    -------
+    list of Path
+        Resolved job folders, sorted, without repetition.
+
+    Raises
+    ------
+    AnalysisInputError
+        If no path is given, a path does not exist or is not a folder, or holds no job folder.
+    """
+    paths = [Path(p) for p in paths]
+    if not paths:
+        raise AnalysisInputError("no run folder given")
+    jobs: set[Path] = set()
+    for path in paths:
+        if not path.exists():
+            raise AnalysisInputError(f"{path}: no such folder")
+        if not path.is_dir():
+            raise AnalysisInputError(f"{path}: not a folder (give a job folder or a runs/ folder)")
+        found = [p.parent for p in path.rglob("cases.parquet") if p.is_file()]
+        if not found:
+            raise AnalysisInputError(f"{path}: no job folder (no cases.parquet) under this folder")
+        jobs.update(p.resolve() for p in found)
+    return sorted(jobs)
+
+
+def _read_cases(job: Path) -> pd.DataFrame:
+    try:
+        df = pd.read_parquet(job / "cases.parquet")
+    except Exception as err:  # pyarrow raises several types for a damaged file
+        raise AnalysisInputError(f"{job / 'cases.parquet'}: unreadable ({err})") from err
+    if df.empty:
+        raise AnalysisInputError(f"{job / 'cases.parquet'}: no cases")
+    missing = [c for c in _REQUIRED if c not in df.columns]
+    if missing:
+        raise AnalysisInputError(f"{job / 'cases.parquet'}: missing columns {missing}")
+    return df.assign(job=str(job))
+
+
+@dataclass(frozen=True)
+class Runs:
+    """The cases of a set of job folders.
+
+    Attributes
+    ----------
+    jobs : tuple of Path
+        Job folders read.
+    cases : pandas.DataFrame
+        One row per (configuration, case): the columns of ``cases.parquet`` plus ``job``.
+    notes : tuple of str
+        What the merge did (duplicate cases dropped, shards merged).
+    """
+
+    jobs: tuple[Path, ...]
+    cases: pd.DataFrame
+    notes: tuple[str, ...]
+
+    def steps(self) -> pd.DataFrame:
+        """Planning steps of the kept cases, with the configuration columns and ``job``.
+
+        Returns
+        -------
+        pandas.DataFrame
+            The columns of ``steps.parquet`` plus :data:`CONFIG_COLUMNS`, ``job`` and ``success``.
+
+        Raises
+        ------
+        AnalysisInputError
+            If a job folder has no readable ``steps.parquet``.
+        """
+        frames = []
+        for job in self.jobs:
+            kept = self.cases[self.cases["job"] == str(job)]
+            if kept.empty:
+                continue
+            path = job / "steps.parquet"
+            try:
+                steps = pd.read_parquet(path)
+            except Exception as err:
+                raise AnalysisInputError(f"{path}: missing or unreadable ({err})") from err
+            keys = kept[["case", *CONFIG_COLUMNS, "job", "success"]]
+            frames.append(steps.merge(keys, on="case", how="inner"))
+        return pd.concat(frames, ignore_index=True)
+
+    def summary(self) -> str:
+        """One line per configuration: label, job count and case count, then the notes."""
+        lines = [f"{len(self.jobs)} job folder(s), {len(self.cases)} case(s)"]
+        for _, row in summarise(self.cases).iterrows():
+            lines.append(f"  {row['label']} {row['es']}: {row['n_cases']} case(s)")
+        lines.extend(f"note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+
+def load_runs(paths: Iterable[str | Path]) -> Runs:
+    """Read every job folder at or under ``paths`` into one table of cases.
+
+    Cases of one configuration (:data:`CONFIG_COLUMNS`) from several job folders are merged; a
+    (configuration, case) seen more than once is kept from the first job folder (sorted by path)
+    and the drop is reported in ``notes`` (with a warning in the note when the copies differ).
+
+    Parameters
+    ----------
+    paths : iterable of str or Path
+        Job folders or parents of job folders.
+
+    Returns
+    -------
+    Runs
+
+    Raises
+    ------
+    AnalysisInputError
+        As :func:`find_jobs`, or when a ``cases.parquet`` is unreadable, empty or lacks a column.
+    """
+    jobs = find_jobs(paths)
+    cases = pd.concat([_read_cases(job) for job in jobs], ignore_index=True)
+    key = [*CONFIG_COLUMNS, "case"]
+    dup = cases.duplicated(key, keep="first")
+    notes = []
+    if dup.any():
+        copies = cases[cases.duplicated(key, keep=False)]
+        metric_cols = ["outcome", *AGGREGATED_METRICS]
+        differ = copies.groupby(key, dropna=False)[metric_cols].nunique(dropna=False).gt(1).any()
+        dropped_jobs = sorted({Path(j).name for j in cases.loc[dup, "job"]})
+        note = (
+            f"{int(dup.sum())} case(s) found in more than one job folder were kept once "
+            f"(dropped from {', '.join(dropped_jobs)})"
+        )
+        if differ.any():
+            note += f"; WARNING: the copies differ in {list(differ[differ].index)}"
+        notes.append(note)
+    cases = cases[~dup].reset_index(drop=True)
+    jobs_per_config = cases.groupby(list(CONFIG_COLUMNS), dropna=False)["job"].nunique()
+    if (jobs_per_config > 1).any():
+        notes.append(f"{int((jobs_per_config > 1).sum())} configuration(s) merged from shards")
+    return Runs(jobs=tuple(jobs), cases=cases, notes=tuple(notes))
+
+
+# --------------------------------------------------------------------------- configurations
+
+
+def _method_label(method: str, ni: int, cs: int) -> str:
+    base = METHOD_LABELS.get(method, method)
+    parts = []
+    if ni >= 0:
+        parts.append(f"NI={ni}")
+    if cs >= 0:
+        parts.append(f"CS={cs}")
+    return f"{base} ({', '.join(parts)})" if parts else base
+
+
+def varying_columns(frame: pd.DataFrame, exclude: Sequence[str] = ()) -> list[str]:
+    """Configuration columns other than method/ni/cs/es/human_goals that take several values."""
+    fixed = {"method", "ni", "cs", "es", "human_goals", *exclude}
+    return [
+        c for c in CONFIG_COLUMNS if c not in fixed and frame[c].nunique(dropna=False) > 1
+    ]
+
+
+def config_labels(frame: pd.DataFrame, exclude: Sequence[str] = ()) -> pd.Series:
+    """Short label per row: method with NI/CS, e.g. ``ICP (NI=3, CS=8)``, ``ACP-W``.
+
+    Configuration columns that vary across ``frame`` (other than those in ``exclude``, the
+    method's own NI/CS and ES) are appended, e.g. ``ICP (NI=3, CS=8) humans=10``.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        Rows with :data:`CONFIG_COLUMNS`.
+    exclude : sequence of str
+        Varying columns not to name (e.g. ``("humans",)`` when humans is a plot axis).
+
+    Returns
+    -------
+    pandas.Series of str, index of ``frame``
+    """
+    extra = varying_columns(frame, exclude)
+
+    def label(row: pd.Series) -> str:
+        text = _method_label(str(row["method"]), int(row["ni"]), int(row["cs"]))
+        return " ".join([text, *(f"{c}={row[c]}" for c in extra)])
+
+    if frame.empty:
+        return pd.Series([], index=frame.index, dtype=object)
+    return frame.apply(label, axis=1)
+
+
+def paper_order(frame: pd.DataFrame) -> pd.DataFrame:
+    """Rows sorted like Table 1 of the paper.
+
+    Per value of the other varying configuration columns (e.g. humans): ORCA (no execution
+    scheme) first, then the PSE block, then the SSE block; in a block Nominal, OffCP, ACP-A,
+    ACP-W, ICP; ICP rows by the reference NI=3 first, then the other NI, each with CS=8 first,
+    then by CS (ICP1, ICP2..6 = CS sweep, ICP7 = NI 1, ICP8 = NI 10).
+    """
+    key = pd.DataFrame(
+        {
+            "es": frame["es"].map(_ES_RANK).fillna(len(_ES_RANK)),
+            "method": frame["method"].map(_METHOD_RANK).fillna(len(_METHOD_RANK)),
+            "ni_ref": frame["ni"] != 3,
+            "ni": frame["ni"],
+            "cs_ref": frame["cs"] != 8,
+            "cs": frame["cs"],
+        },
+        index=frame.index,
+    )
+    outer = varying_columns(frame)
+    key = pd.concat([frame[outer], key], axis=1)
+    order = key.sort_values(list(key.columns), kind="stable").index
+    return frame.loc[order].reset_index(drop=True)
+
+
+# --------------------------------------------------------------------------- aggregation
+
+
+def summarise(cases: pd.DataFrame, keys: Sequence[str] = CONFIG_COLUMNS) -> pd.DataFrame:
+    """SPEC §8 aggregation (:func:`icp_pipeline.eval.metrics.aggregate`) per configuration.
+
+    Parameters
+    ----------
+    cases : pandas.DataFrame
+        One row per case (``Runs.cases``).
+    keys : sequence of str
+        Columns that define a group (default: a configuration).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per group in paper order: ``keys``, ``label``, ``n_cases``, ``jobs`` (number of
+        job folders), ``sr`` and, per metric m of nt/pl/itr/sd/cr, ``m_mean, m_std, m_count``
+        (successful cases; SD: successful cases with an intrusion) and ``m_mean_all, m_std_all,
+        m_count_all`` (all cases where defined).
+    """
+    rows = []
+    for values, group in cases.groupby(list(keys), dropna=False, sort=False):
+        agg = aggregate(group)
+        row = dict(zip(keys, values, strict=True))
+        row["n_cases"] = len(group)
+        row["jobs"] = group["job"].nunique() if "job" in group else 1
+        row["sr"] = float(agg.loc["sr", "mean"])
+        for m in AGGREGATED_METRICS:
+            for col in ("mean", "std", "count", "mean_all", "std_all", "count_all"):
+                row[f"{m}_{col}"] = agg.loc[m, col]
+        rows.append(row)
+    out = pd.DataFrame(rows)
+    out = paper_order(out) if set(CONFIG_COLUMNS) <= set(out.columns) else out
+    if {"method", "ni", "cs"} <= set(out.columns):
+        out.insert(len(keys), "label", config_labels(out))
+    return out
+
+
+def _rounded(value: float) -> float:
+    return round(float(value), DECIMALS) if np.isfinite(value) else math.nan
+
+
+def table1(cases: pd.DataFrame) -> pd.DataFrame:
+    """Table 1 of the paper from a table of cases, one row per configuration.
+
+    Parameters
+    ----------
+    cases : pandas.DataFrame
+        One row per case (``Runs.cases``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        :func:`summarise` columns (``sr`` as ``sr_mean`` too) plus ``best``: the metrics of
+        :data:`BEST` (``;``-separated) for which the row holds the best value, at the displayed
+        precision, among the rows with the same execution scheme (PSE or SSE; ORCA, which has
+        none, is not ranked) and the same other varying configuration columns. Ties are all
+        marked; a group with a single candidate marks nothing.
+    """
+    t = summarise(cases)
+    t["sr_mean"] = t["sr"]
+    t["best"] = ""
+    ranked = t[t["es"].isin(["pse", "sse"])]
+    groups = ["es", *varying_columns(t)]
+    for _, block in ranked.groupby(groups, dropna=False, sort=False):
+        for m, direction in BEST.items():
+            vals = block[f"{m}_mean"].map(_rounded).dropna()
+            if len(vals) < 2:
+                continue
+            target = vals.max() if direction == "max" else vals.min()
+            for i in vals.index[vals == target]:
+                t.loc[i, "best"] = ";".join(filter(None, [t.loc[i, "best"], m]))
+    return t
+
+
+# --------------------------------------------------------------------------- rendering
+
+
+def _cells(t: pd.DataFrame, bold) -> tuple[list[str], list[list[str]]]:
+    """Header and body of the paper layout; ``bold(text, is_number)`` marks a best cell."""
+    extra = varying_columns(t)
+    header = [*(c.capitalize() for c in extra), "Method", "NI", "CS", "ES"]
+    header += [m.upper() for m in TABLE_METRICS] + ["n", "n_SD"]
+    body = []
+    for _, r in t.iterrows():
+        best = set(str(r["best"]).split(";"))
+        cells = [str(r[c]) for c in extra]
+        cells += [
+            METHOD_LABELS.get(r["method"], r["method"]),
+            str(r["ni"]) if r["ni"] >= 0 else "-",
+            str(r["cs"]) if r["cs"] >= 0 else "-",
+            str(r["es"]).upper() if r["es"] != "-" else "-",
+        ]
+        for m in TABLE_METRICS:
+            mean = r[f"{m}_mean"]
+            if not np.isfinite(mean):
+                cells.append("-")
+                continue
+            text = f"{mean:.{DECIMALS}f}"
+            if m != "sr":
+                text += f" ± {r[f'{m}_std']:.{DECIMALS}f}"
+            cells.append(bold(text) if m in best else text)
+        cells += [str(r["n_cases"]), str(r["sd_count"])]
+        body.append(cells)
+    return header, body
+
+
+CAPTION = (
+    "mean ± std (ddof 0) over cases: NT, PL, ITR, CR over successful cases, SD over successful "
+    "cases with at least one intrusion (n_SD of them); n = cases. Best per execution scheme in "
+    "bold (highest SR, SD, CR; lowest ITR, PL, NT; ORCA not ranked)."
+)
+
+
+def table1_markdown(t: pd.DataFrame) -> str:
+    """Table 1 (output of :func:`table1`) as a GitHub Markdown table with a caption line."""
+    header, body = _cells(t, lambda s: f"**{s}**")
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in body]
+    return "\n".join(lines) + f"\n\n{CAPTION}\n"
+
+
+def _tex(text: str) -> str:
+    return text.replace("_", r"\_").replace("%", r"\%").replace("&", r"\&")
+
+
+def table1_latex(t: pd.DataFrame) -> str:
+    """Table 1 (output of :func:`table1`) as a booktabs ``table`` environment."""
+
+    def bold(s: str) -> str:
+        return "\\mathbf{" + s.replace(" ± ", r" \pm ") + "}"
+
+    header, body = _cells(t, bold)
+    rows = []
+    for row in body:
+        out = []
+        for cell in row:
+            if "\\mathbf" in cell or "±" in cell:
+                out.append("$" + cell.replace(" ± ", r" \pm ") + "$")
+            else:
+                out.append(_tex(cell))
+        rows.append(" & ".join(out) + r" \\")
+    n_text = len(header) - len(TABLE_METRICS) - 2
+    spec = "l" * n_text + "r" * (len(TABLE_METRICS) + 2)
+    return "\n".join(
+        [
+            r"\begin{table}[t]",
+            r"\centering",
+            r"\caption{" + _tex(CAPTION).replace("±", r"$\pm$") + "}",
+            r"\begin{tabular}{" + spec + "}",
+            r"\toprule",
+            " & ".join(_tex(h) for h in header) + r" \\",
+            r"\midrule",
+            *rows,
+            r"\bottomrule",
+            r"\end{tabular}",
+            r"\end{table}",
+            "",
+        ]
+    )
+
+
+def write_table1(t: pd.DataFrame, out_dir: str | Path) -> list[Path]:
+    """Write ``table1.csv`` (every number, ``best`` column), ``table1.md`` and ``table1.tex``.
+
+    Parameters
+    ----------
+    t : pandas.DataFrame
+        Output of :func:`table1`.
+    out_dir : str or Path
+        Folder (created if missing).
+
+    Returns
+    -------
+    list of Path
+        The three files written.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [out / "table1.csv", out / "table1.md", out / "table1.tex"]
+    t.to_csv(paths[0], index=False)
+    paths[1].write_text(table1_markdown(t), encoding="utf-8")
+    paths[2].write_text(table1_latex(t), encoding="utf-8")
+    return paths
+
+
+# --------------------------------------------------------------------------- pairing
+
+
+def pair_cases(
+    cases: pd.DataFrame,
+    left: pd.Series,
+    right: pd.Series,
+    on: Sequence[str] = ("es", "alpha", "humans", "predictor", "simulator", "planner", "seed"),
+) -> pd.DataFrame:
+    """Cases of two selections paired by ``case`` index and the scenario columns ``on``.
+
+    Parameters
+    ----------
+    cases : pandas.DataFrame
+        One row per case.
+    left, right : pandas.Series of bool, index of ``cases``
+        The two selections (e.g. one ICP configuration and ACP-W).
+    on : sequence of str
+        Columns that must agree besides ``case`` (same crowd, same execution scheme).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per pair: ``on``, ``case`` and every other column suffixed ``_left``/``_right``.
+    """
+    keys = [*on, "case"]
+    return cases[left].merge(cases[right], on=keys, how="inner", suffixes=("_left", "_right"))
