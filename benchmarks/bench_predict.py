@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from common import median_time, print_table
 
-from icp_pipeline.predict import ConstantVelocity, TransformerPredictor, windows
+from icp_pipeline.predict import ConstantVelocity, TransformerPredictor, Windows, windows
 from icp_pipeline.sim import (
     CrowdConfig,
     Rollout,
@@ -35,7 +35,10 @@ def icp_rollout() -> Rollout:
 def main() -> None:
     torch.set_num_threads(1)
     rec = icp_rollout()
-    build = lambda: windows(rec.robot, rec.humans, rec.human_id, rec.n_frames, stride=3)  # noqa: E731
+
+    def build() -> Windows:
+        return windows(rec.robot, rec.humans, rec.human_id, rec.n_frames, stride=3)
+
     history, valid = build()[:2]
     assert history.shape == (112, 11, 5, 2), history.shape
     rows = [["windows(): 8 episodes -> 112 scenes", 1e3 * median_time(build, repeat=300), "-", "-"]]

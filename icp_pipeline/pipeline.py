@@ -11,6 +11,7 @@ Layout of a job folder:
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable
 from pathlib import Path
@@ -32,6 +33,9 @@ from icp_pipeline.instantiate import (
 from icp_pipeline.record.manifest import config_hash, write_config, write_manifest
 from icp_pipeline.sim.scenario import circle_crossing
 
+log = logging.getLogger(__name__)
+FALLBACKS = ("infeasible_solves", "cache_uses", "cache_exhausted", "undersized",
+             "skipped_goal_events")  # fmt: skip
 STAGES = ("predict", "simulate", "predict_calibration", "quantile", "mpc", "orca")
 
 
@@ -145,6 +149,13 @@ def make_recorders(cfg: dict, job_dir: Path, case: int, dt: float) -> list:
     return recorders
 
 
+def log_fallbacks(row: dict) -> None:
+    """Every fallback of a case reaches the job log (the counts are in cases.parquet too)."""
+    counted = {key: row[key] for key in FALLBACKS if row[key]}
+    if counted:
+        log.warning("case %d: %s", row["case"], ", ".join(f"{k} {v}" for k, v in counted.items()))
+
+
 def collect(job_dir: Path) -> pd.DataFrame:
     """Rebuild cases.parquet and steps.parquet from the per-case files; returns the cases."""
     tables = {}
@@ -200,6 +211,7 @@ def run_job(cfg: dict, job_dir: Path, progress: Callable | None = None) -> pd.Da
             )
             _atomic_parquet(steps, job_dir / "steps" / f"{k:05d}.parquet")
             _atomic_parquet(pd.DataFrame([row]), job_dir / "cases" / f"{k:05d}.parquet")
+            log_fallbacks(row)
     finally:
         cases = collect(job_dir)
         write_manifest(cfg, job_dir)

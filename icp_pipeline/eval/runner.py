@@ -126,6 +126,8 @@ def result_metrics(result: EpisodeResult) -> dict:
     counters = {
         "outcome": result.outcome,
         "success": result.success,
+        "collision": result.outcome == "collision",
+        "timeout": result.outcome == "timeout",
         "frames": int(result.robot.shape[0] - 1),
         "planning_steps": int(sum(d.planned for d in decisions)),
         "mpc_solves": int(sum(d.mpc_solves for d in decisions)),
