@@ -4,8 +4,8 @@ table and figures from job folders.
 Each RUN is a job folder or a folder searched recursively for job folders (folders holding
 ``cases.parquet``). The notebooks of the repository's ``analysis/`` folder are executed headless
 on them; their outputs (tables, PNG figures) and the executed ``.ipynb`` files land in DIR.
-Exit code 2 when an input is missing or holds no cases (before any notebook runs), 1 when a
-notebook fails.
+Exit code 2 when an input is missing or holds no cases, or a notebook chosen needs a missing
+``steps.parquet`` (all before any notebook runs); 1 when a notebook fails.
 """
 
 from __future__ import annotations
@@ -15,8 +15,17 @@ import sys
 import time
 from pathlib import Path
 
-from icp_pipeline.analysis.notebooks import NOTEBOOKS, execute_notebook, notebook_dir
 from icp_pipeline.analysis.tables import AnalysisInputError, load_runs
+
+try:
+    from icp_pipeline.analysis.notebooks import (
+        NOTEBOOKS,
+        STEP_NOTEBOOKS,
+        execute_notebook,
+        notebook_dir,
+    )
+except ImportError as err:  # jupytext, nbclient and ipykernel come with the dev extra
+    sys.exit(f"error: {err.name} is not installed: pip install -e '.[dev]'")
 
 
 def _snapshot(folder: Path) -> dict[Path, int]:
@@ -42,6 +51,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         folder = notebook_dir()
         runs = load_runs(args.runs)
+        if STEP_NOTEBOOKS & set(only):
+            missing = [job for job in runs.jobs if not (job / "steps.parquet").is_file()]
+            if missing:
+                raise AnalysisInputError(
+                    f"{missing[0] / 'steps.parquet'}: missing (needed by "
+                    f"{', '.join(sorted(STEP_NOTEBOOKS & set(only)))}; leave them out with --only)"
+                )
     except (AnalysisInputError, FileNotFoundError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -62,7 +78,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: {time.perf_counter() - start:.1f} s -> {files}")
         if error is not None:
             failed.append(name)
-            print(f"error: notebook {name} failed (see {target}):\n{error}", file=sys.stderr)
+            ename = getattr(error, "ename", type(error).__name__)  # CellExecutionError has both
+            reason = f"{ename}: {getattr(error, 'evalue', error)}"
+            print(
+                f"error: notebook {name} failed (traceback in {target}): {reason}", file=sys.stderr
+            )
     print(f"outputs in {out}")
     return 1 if failed else 0
 

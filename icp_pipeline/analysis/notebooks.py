@@ -15,16 +15,20 @@ from typing import Any
 
 import jupytext
 import nbformat
+import zmq
 from jupyter_client.kernelspec import KernelSpecManager
 from jupyter_client.manager import AsyncKernelManager
 from nbclient import NotebookClient
 
 import icp_pipeline
 
-__all__ = ["NOTEBOOKS", "execute_notebook", "inject_parameters", "notebook_dir"]
+__all__ = ["NOTEBOOKS", "STEP_NOTEBOOKS", "execute_notebook", "inject_parameters", "notebook_dir"]
 
 NOTEBOOKS: tuple[str, ...] = ("table1", "density", "per_case", "runtime", "coverage")
 """Notebooks of ``analysis/`` in the order they run."""
+
+STEP_NOTEBOOKS = frozenset({"runtime", "coverage"})
+"""Notebooks that read ``steps.parquet`` besides ``cases.parquet``."""
 
 _PACKAGE_ROOT = Path(icp_pipeline.__file__).resolve().parent
 
@@ -79,7 +83,10 @@ def _kernel_manager() -> AsyncKernelManager:
     user-level kernelspec nor the ``python`` on PATH can swap the interpreter.
     """
     return AsyncKernelManager(
-        kernel_name="python3", kernel_spec_manager=KernelSpecManager(kernel_dirs=[])
+        kernel_name="python3",
+        kernel_spec_manager=KernelSpecManager(kernel_dirs=[]),
+        # CurveZMQ keys for the local TCP sockets when libzmq has them (ipykernel declares support)
+        transport_encryption="auto" if zmq.has("curve") else "disabled",
     )
 
 
@@ -128,10 +135,9 @@ def execute_notebook(
     )
     error = None
     try:
-        client.execute(env=env)
+        client.execute(env=env, cleanup_kc=True)  # shut the kernel down (we own its manager)
     except Exception as err:  # CellExecutionError, DeadKernelError, CellTimeoutError, ...
         error = err
     target = out_dir / f"{source.stem}.ipynb"
     nbformat.write(nb, target)
     return target, error
-

@@ -76,7 +76,14 @@ METHOD_LABELS = {
 _METHOD_RANK = {name: k for k, name in enumerate(METHOD_LABELS)}
 _ES_RANK = {"-": 0, "pse": 1, "sse": 2}
 
-BEST: dict[str, str] = {"sr": "max", "itr": "min", "sd": "max", "pl": "min", "nt": "min", "cr": "max"}
+BEST: dict[str, str] = {
+    "sr": "max",
+    "itr": "min",
+    "sd": "max",
+    "pl": "min",
+    "nt": "min",
+    "cr": "max",
+}
 """Direction of "better" per Table-1 metric; best values are marked per execution scheme."""
 
 TABLE_METRICS: tuple[str, ...] = ("sr", "itr", "sd", "pl", "nt", "cr")  # the paper's column order
@@ -184,7 +191,7 @@ class Runs:
         return pd.concat(frames, ignore_index=True)
 
     def summary(self) -> str:
-        """One line per configuration: label, job count and case count, then the notes."""
+        """Job and case counts, one line per configuration (label, ES, cases), then the notes."""
         lines = [f"{len(self.jobs)} job folder(s), {len(self.cases)} case(s)"]
         for _, row in summarise(self.cases).iterrows():
             lines.append(f"  {row['label']} {row['es']}: {row['n_cases']} case(s)")
@@ -251,11 +258,20 @@ def _method_label(method: str, ni: int, cs: int) -> str:
 
 
 def varying_columns(frame: pd.DataFrame, exclude: Sequence[str] = ()) -> list[str]:
-    """Configuration columns other than method/ni/cs/es/human_goals that take several values."""
+    """Configuration columns that take several values in ``frame``.
+
+    Method, NI, CS, ES and human_goals (shown by the method label) are left out, as is a
+    "not applicable" value (``-`` or -1, e.g. the ORCA robot's planner).
+    """
     fixed = {"method", "ni", "cs", "es", "human_goals", *exclude}
-    return [
-        c for c in CONFIG_COLUMNS if c not in fixed and frame[c].nunique(dropna=False) > 1
-    ]
+    out = []
+    for c in CONFIG_COLUMNS:
+        if c in fixed:
+            continue
+        values = frame[c][~frame[c].isin(["-", -1])]
+        if values.nunique(dropna=False) > 1:
+            out.append(c)
+    return out
 
 
 def config_labels(frame: pd.DataFrame, exclude: Sequence[str] = ()) -> pd.Series:

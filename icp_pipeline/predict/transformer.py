@@ -59,15 +59,17 @@ class ModelConfig:
 class ModelInput(NamedTuple):
     """Model input, float32 unless said otherwise.
 
-    motion (B, A, 3·T_obs+3): positions relative to the anchor (0 where invalid), validity, the
-    constant-velocity estimate in m/s and a robot flag; current (B, A, 2) constant-velocity
-    position at t relative to the robot's (zeros for absent agents); velocity (B, A, 2) m/s;
-    present (B, A) bool agents with a valid frame.
+    motion (B, A, 3·T_obs+3): positions relative to the anchor (0 where invalid), validity and
+    the constant-velocity estimate (m/s), all in the agent's own frame (x along its
+    constant-velocity heading), and a robot flag; current (B, A, 2) constant-velocity position at
+    t relative to the robot's (zeros for absent agents); velocity (B, A, 2) m/s; heading (B, A, 2)
+    (cos, sin) of each agent's frame; present (B, A) bool agents with a valid frame.
     """
 
     motion: torch.Tensor
     current: torch.Tensor
     velocity: torch.Tensor
+    heading: torch.Tensor
     present: torch.Tensor
 
 
@@ -76,25 +78,33 @@ def model_input(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np.
 
     history (B, A, T_obs, 2) float64, valid (B, A, T_obs) bool (as from ``check_input``).
     Returns the ``ModelInput`` and the humans' constant-velocity positions (B, N, T_pred, 2)
-    float64, to which the model's offsets are added.
+    float64, to which the model's offsets are added. An agent that does not move has the world
+    frame as its own. (2-vectors are rotated as complex numbers.)
     """
     ex = extrapolation(history, valid)
-    rel = np.where(valid[..., None], history - ex.anchor[..., None, :], 0.0)
+    vel = ex.velocity[..., 0] + 1j * ex.velocity[..., 1]  # (B, A)
+    speed = np.abs(vel)
+    moving = speed > 1e-6
+    heading = np.where(moving, vel / np.where(moving, speed, 1.0), 1.0)
+    offsets = history - ex.anchor[..., None, :]
+    rel = np.where(valid, offsets[..., 0] + 1j * offsets[..., 1], 0.0) * heading.conj()[..., None]
     bsz, n_agents = valid.shape[:2]
     robot = np.zeros((bsz, n_agents, 1))
     robot[:, 0] = 1.0
     motion = np.concatenate(
-        [rel.reshape(bsz, n_agents, 2 * T_OBS), valid, ex.velocity, robot],
+        [rel.view(np.float64), valid, speed[..., None], np.zeros_like(robot), robot],
         axis=-1,
         dtype=np.float32,
     )
     present = ex.n_valid > 0
     now = ex.anchor + (ex.age * TIME_STEP)[..., None] * ex.velocity
     current = np.where(present[..., None], now - now[:, :1], 0.0)  # absent agents carry zeros
+    heading_xy = heading[..., None].view(np.float64)  # (B, A, 2) = (cos, sin)
     inputs = ModelInput(
         motion=torch.from_numpy(motion),
         current=torch.from_numpy(current.astype(np.float32)),
         velocity=torch.from_numpy(ex.velocity.astype(np.float32)),
+        heading=torch.from_numpy(heading_xy.astype(np.float32)),
         present=torch.from_numpy(present),
     )
     return inputs, ex.positions()[:, 1:]
@@ -223,18 +233,23 @@ class InteractionTransformer(nn.Module):
         return weights.transpose(0, 1)
 
     def forward(self, inputs: ModelInput) -> torch.Tensor:
-        """``ModelInput`` of B scenes with A = 1+N agents -> offsets (B, N, T_pred, 2)."""
-        motion, current, velocity, present = inputs
+        """``ModelInput`` of B scenes with A = 1+N agents -> world-frame offsets (B, N, T_pred, 2)."""
+        motion, current, velocity, heading, present = inputs
         bsz, n_agents = present.shape
         h = self.config.heads
         weights = self.attention(current, velocity, present)
         state = torch.cat([current * 0.25, velocity], dim=-1)[:, None]  # (B, 1, A, 4)
-        seen = (weights @ state - state).transpose(1, 2).reshape(bsz, n_agents, -1)
-        x = self.encoder(motion) + self.geometry(seen)
+        seen = (weights @ state - state).view(bsz, -1, n_agents, 2, 2)  # (B, H·L, A, pos|vel, xy)
+        c, s = heading[:, None, :, None, 0], heading[:, None, :, None, 1]
+        x_w, y_w = seen[..., 0], seen[..., 1]
+        seen = torch.stack([c * x_w + s * y_w, c * y_w - s * x_w], dim=-1)  # query's frame
+        x = self.encoder(motion) + self.geometry(seen.transpose(1, 2).reshape(bsz, n_agents, -1))
         for k, layer in enumerate(self.layers):
             x = layer(x, weights[:, k * h : (k + 1) * h])
-        out = self.decoder(self.norm(x))[:, 1:]
-        return out.reshape(bsz, n_agents - 1, T_PRED, 2)
+        out = self.decoder(self.norm(x))[:, 1:].view(bsz, n_agents - 1, T_PRED, 2)
+        c, s = heading[:, 1:, None, 0:1], heading[:, 1:, None, 1:2]
+        x_a, y_a = out[..., :1], out[..., 1:]
+        return torch.cat([c * x_a - s * y_a, s * x_a + c * y_a], dim=-1)
 
 
 class TransformerPredictor:
