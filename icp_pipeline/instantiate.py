@@ -152,6 +152,7 @@ def make_method(cfg: dict, predictor: Predictor) -> Method:
             gamma=m["gamma"],
             alpha=m["alpha"],
             window=m["window"],
+            uncalibrated_update=m["uncalibrated_update"],
         )
     return NominalMpc(predictor, planner, es, dt)
 
@@ -175,4 +176,5 @@ def method_settings(cfg: dict) -> dict:
         "simulator": cfg["simulator"]["name"],
         "planner": cfg["planner"]["name"] if m["name"] != "orca" else "-",
         "human_goals": m.get("human_goals", "-"),
+        "uncalibrated_update": str(m.get("uncalibrated_update", "-")),
     }

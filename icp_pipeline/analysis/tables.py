@@ -51,6 +51,7 @@ CONFIG_COLUMNS: tuple[str, ...] = (
     "simulator",
     "planner",
     "human_goals",
+    "uncalibrated_update",
     "seed",
 )
 """Columns of ``cases.parquet`` that identify a configuration (``seed`` is the base seed)."""

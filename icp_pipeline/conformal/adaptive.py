@@ -247,6 +247,7 @@ def acp_step(
     alpha: float,
     aggregation: Aggregation = "mean",
     window: int = DEFAULT_WINDOW,
+    update: Sequence[bool] | None = None,
 ) -> tuple[AciState, NDArray[np.float64]]:
     """One ACP step: update delta from this step's misses, slide the window, compute radii.
 
@@ -274,6 +275,9 @@ def acp_step(
         ``"mean"`` for ACP-A, ``"max"`` for ACP-W.
     window : int
         Number of most recent steps kept in the calibration window (SPEC: 30).
+    update : sequence of T_pred bool, optional
+        Per tau, whether this step's misses update ``delta^tau`` (default: every tau). Where
+        False the scores only enter the window (e.g. the radius then came from no data).
 
     Returns
     -------
@@ -294,6 +298,9 @@ def acp_step(
         raise ValueError(
             f"new_scores_per_tau must hold T_pred={t_pred} arrays, got {len(new_scores_per_tau)}"
         )
+    updating = [True] * t_pred if update is None else [bool(u) for u in update]
+    if len(updating) != t_pred:
+        raise ValueError(f"update must hold T_pred={t_pred} flags, got {len(updating)}")
     r_then = np.asarray(radii_then, dtype=np.float64)
     if r_then.shape != (t_pred,):
         raise ValueError(f"radii_then must have shape ({t_pred},), got {r_then.shape}")
@@ -304,12 +311,12 @@ def acp_step(
         if s.ndim != 1:
             raise ValueError(f"scores for tau={j + 1} must have shape (n_tau,), got {s.shape}")
         _check_scores(s, what=f"scores for tau={j + 1}")
-        if s.size and not (r_then[j] >= 0.0):  # rejects NaN and negative radii
+        if s.size and updating[j] and not (r_then[j] >= 0.0):  # rejects NaN and negatives
             raise ValueError(
                 f"radii_then[{j}] (tau={j + 1}) must be a non-negative radius, got {r_then[j]!r}"
             )
         scores.append(_frozen(s))
-        errors.append(s > r_then[j])
+        errors.append(s > r_then[j] if updating[j] else np.zeros(0, dtype=np.bool_))
     delta = aci_update(state.delta, errors, gamma, alpha, aggregation)
     new_window = (*state.window, tuple(scores))[-int(window) :]
     new_state = AciState(delta=delta, window=new_window)

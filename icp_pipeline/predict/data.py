@@ -40,7 +40,6 @@ class DataConfig:
 
     min_humans: int = 5
     max_humans: int = 20
-    crowd_size_power: float = 0.0
     steps: int = 60
     stride: int = 2
     min_history: int = 1
@@ -133,8 +132,8 @@ def generate(
 ) -> dict[int, Windows]:
     """Windows of ``n_episodes`` fresh episodes, grouped by crowd size N.
 
-    ``humans`` fixes N; None draws N per batch of ``config.batch_episodes`` episodes (see
-    ``DataConfig.crowd_size_power``). Returns {N: Windows} with windows of stride
+    ``humans`` fixes N; None draws N ~ U{min_humans..max_humans} per batch of
+    ``config.batch_episodes`` episodes. Returns {N: Windows} with windows of stride
     ``config.stride`` and at least ``config.min_history`` observed frames.
     """
     if n_episodes < 1:
@@ -145,9 +144,7 @@ def generate(
     for batch, first in enumerate(range(0, n_episodes, config.batch_episodes)):
         rng = split_rng(seed, split, 0 if humans is None else humans, batch)
         if humans is None:
-            sizes = np.arange(config.min_humans, config.max_humans + 1)
-            weights = sizes ** -float(config.crowd_size_power)
-            n = int(rng.choice(sizes, p=weights / weights.sum()))
+            n = int(rng.integers(config.min_humans, config.max_humans + 1))
         else:
             n = humans
         rec = simulate(n, min(config.batch_episodes, n_episodes - first), rng, config)

@@ -32,9 +32,12 @@ from icp_pipeline.predict.cv import extrapolation
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "transformer.pt"
 CHECKPOINT_FORMAT = "icp_pipeline.predict.transformer/1"
-_AGENT_IN = 3 * T_OBS + 3  # relative positions, validity, velocity, robot flag
+_AGENT_IN = 3 * T_OBS + 5  # relative positions, validity, velocity, arena position, robot flag
+ARENA_RADIUS = 6.0  # m, circle-crossing starts and goals lie near this circle about the origin
 _PAIR_IN = 9  # see pair_features
 _HORIZON = 5.0  # s, ORCA's time horizon, for the closest-approach feature
+_SEEN = 8  # per head: attention-weighted relative position, velocity, closest-approach offset
+# and its direction, each a 2-vector in the query's frame
 
 
 @dataclass(frozen=True)
@@ -88,11 +91,13 @@ def model_input(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np.
     heading = np.where(moving, vel / np.where(moving, speed, 1.0), 1.0)
     offsets = history - ex.anchor[..., None, :]
     rel = np.where(valid, offsets[..., 0] + 1j * offsets[..., 1], 0.0) * heading.conj()[..., None]
+    arena = (ex.anchor[..., 0] + 1j * ex.anchor[..., 1]) * heading.conj() / ARENA_RADIUS
     bsz, n_agents = valid.shape[:2]
     robot = np.zeros((bsz, n_agents, 1))
     robot[:, 0] = 1.0
     motion = np.concatenate(
-        [rel.view(np.float64), valid, speed[..., None], np.zeros_like(robot), robot],
+        [rel.view(np.float64), valid, speed[..., None], np.zeros_like(robot),
+         arena[..., None].view(np.float64), robot],
         axis=-1,
         dtype=np.float32,
     )
@@ -119,14 +124,16 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-def pair_features(current: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor:
+def pair_features(
+    current: torch.Tensor, velocity: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Rotation-invariant geometry of every (query i, key j) pair at t.
 
     current, velocity: (B, A, 2), agent 0 the robot. Returns (F = 9, B, A, A): distance, relative
     speed, closing speed, speed of i toward j, speed of j toward i, time and distance of the
     closest approach within ``_HORIZON`` s at constant velocities (what ORCA reacts to), whether
-    j is the robot, and a constant 1 (the bias of the next layer). Inner products come from one
-    Gram matrix.
+    j is the robot, and a constant 1 (the bias of the next layer); and the time of closest
+    approach (B, A, A) in s. Inner products come from one Gram matrix.
     """
     n_agents = current.shape[1]
     both = torch.cat([current, velocity], dim=1)  # (B, 2A, 2)
@@ -146,7 +153,7 @@ def pair_features(current: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor
     d_min = (dist2 + t_min * (2.0 * dp_dv + t_min * speed2)).clamp_min(0.0).sqrt()
     robot = torch.zeros_like(dist)
     robot[:, :, 0] = 1.0
-    return torch.stack(
+    feats = torch.stack(
         [
             dist * 0.25,
             speed2.sqrt(),
@@ -159,6 +166,7 @@ def pair_features(current: torch.Tensor, velocity: torch.Tensor) -> torch.Tensor
             torch.ones_like(dist),
         ]
     )
+    return feats, t_min
 
 
 class InteractionLayer(nn.Module):
@@ -197,7 +205,7 @@ class InteractionTransformer(nn.Module):
         self.encoder = _mlp([_AGENT_IN, d, d])
         self.pair_hidden = nn.Linear(_PAIR_IN, config.edge_width, bias=False)  # F has a ones row
         self.pair_logits = nn.Linear(config.edge_width, k, bias=False)  # softmax ignores a bias
-        self.geometry = nn.Linear(4 * k, d)
+        self.geometry = nn.Linear(_SEEN * k, d)
         self.layers = nn.ModuleList(InteractionLayer(config) for _ in range(config.layers))
         self.norm = nn.LayerNorm(d)
         self.decoder = _mlp([d, config.decoder_width, 2 * T_PRED])
@@ -218,32 +226,38 @@ class InteractionTransformer(nn.Module):
 
     def attention(
         self, current: torch.Tensor, velocity: torch.Tensor, present: torch.Tensor
-    ) -> torch.Tensor:
-        """Attention weights (B, H·L, A, A) of query i on key j; masked keys (absent agents other
-        than i itself) get exactly 0. current, velocity (B, A, 2); present (B, A) bool."""
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Attention weights (H·L, B, A, A) of query i on key j, masked keys (absent agents other
+        than i itself) exactly 0, and the time of closest approach (B, A, A).
+        current, velocity (B, A, 2); present (B, A) bool."""
         bsz, n_agents = present.shape
-        feats = pair_features(current, velocity).reshape(_PAIR_IN, -1)  # (F, B·A·A)
-        hidden = (self.pair_hidden.weight @ feats).relu_()  # (E, B·A·A)
+        feats, t_min = pair_features(current, velocity)
+        hidden = (self.pair_hidden.weight @ feats.view(_PAIR_IN, -1)).relu_()  # (E, B·A·A)
         logits = self.pair_logits.weight @ hidden
         logits = logits.view(-1, bsz, n_agents, n_agents)  # (H·L, B, A, A)
         eye = torch.eye(n_agents, dtype=torch.bool, device=present.device)
         logits.masked_fill_(~present[:, None, :] & ~eye, -math.inf)
         weights = (logits - logits.amax(dim=-1, keepdim=True)).exp_()
-        weights = weights / weights.sum(dim=-1, keepdim=True)
-        return weights.transpose(0, 1)
+        return weights / weights.sum(dim=-1, keepdim=True), t_min
 
     def forward(self, inputs: ModelInput) -> torch.Tensor:
         """``ModelInput`` of B scenes with A = 1+N agents -> world-frame offsets (B, N, T_pred, 2)."""
         motion, current, velocity, heading, present = inputs
         bsz, n_agents = present.shape
         h = self.config.heads
-        weights = self.attention(current, velocity, present)
-        state = torch.cat([current * 0.25, velocity], dim=-1)[:, None]  # (B, 1, A, 4)
-        seen = (weights @ state - state).view(bsz, -1, n_agents, 2, 2)  # (B, H·L, A, pos|vel, xy)
-        c, s = heading[:, None, :, None, 0], heading[:, None, :, None, 1]
+        weights, t_min = self.attention(current, velocity, present)
+        dp = current[:, None, :, :] - current[:, :, None, :]  # (B, A, A, 2): key j minus query i
+        dv = velocity[:, None, :, :] - velocity[:, :, None, :]
+        closest = dp + dv * t_min[..., None]
+        unit = closest / (torch.linalg.vector_norm(closest, dim=-1, keepdim=True) + 0.1)
+        pairs = torch.cat([dp * 0.25, dv, closest * 0.25, unit], dim=-1)  # (B, A, A, _SEEN)
+        seen = weights.permute(1, 2, 0, 3) @ pairs  # (B, A, H·L, _SEEN), world frame
+        seen = seen.view(bsz, n_agents, -1, _SEEN // 2, 2)
+        c, s = heading[:, :, None, None, 0], heading[:, :, None, None, 1]
         x_w, y_w = seen[..., 0], seen[..., 1]
         seen = torch.stack([c * x_w + s * y_w, c * y_w - s * x_w], dim=-1)  # query's frame
-        x = self.encoder(motion) + self.geometry(seen.transpose(1, 2).reshape(bsz, n_agents, -1))
+        x = self.encoder(motion) + self.geometry(seen.reshape(bsz, n_agents, -1))
+        weights = weights.transpose(0, 1)  # (B, H·L, A, A)
         for k, layer in enumerate(self.layers):
             x = layer(x, weights[:, k * h : (k + 1) * h])
         out = self.decoder(self.norm(x))[:, 1:].view(bsz, n_agents - 1, T_PRED, 2)

@@ -167,3 +167,14 @@ def test_offcp_radii_stay_fixed_and_acp_updates_every_frame(planner):
 def test_bad_method_settings_name_the_key(planner, make, key):
     with pytest.raises(ValueError, match=key):
         make(planner)
+
+
+def test_acp_radii_stay_finite_when_uncalibrated_misses_do_not_update(planner):
+    def infinite_share(uncalibrated_update):
+        method = Acp(ConstantVelocity(), planner, "sse", DT,
+                     uncalibrated_update=uncalibrated_update)  # fmt: skip
+        result = run(method, case=2, humans=8)
+        return np.mean([np.isinf(d.radii).any() for d in result.decisions[6:]])
+
+    assert infinite_share(False) < 0.3
+    assert infinite_share(True) > 0.7  # SPEC §6 literal: δ collapses after the first frames

@@ -306,3 +306,14 @@ def test_acp_step_rejects_bad_input() -> None:
         acp_step(st, [np.array([math.nan]), np.array([])], np.array([1.0, 1.0]), 0.05, 0.1)
     with pytest.raises(ValueError, match="window"):
         acp_step(st, [np.array([]), np.array([])], np.array([1.0, 1.0]), 0.05, 0.1, window=0)
+
+
+def test_acp_step_without_update_keeps_delta_but_fills_the_window():
+    state = AciState.initial(0.1, 2)
+    scores = [np.array([5.0, 6.0]), np.array([7.0])]
+    new, _ = acp_step(state, scores, [0.0, 0.0], gamma=0.5, alpha=0.1, update=[False, True])
+    assert new.delta[0] == pytest.approx(0.1)  # misses against radius 0 ignored for tau 1
+    assert new.delta[1] == pytest.approx(0.1 + 0.5 * (0.1 - 1.0))
+    np.testing.assert_array_equal(new.n, [2, 1])
+    with pytest.raises(ValueError, match="update"):
+        acp_step(state, scores, [0.0, 0.0], gamma=0.5, alpha=0.1, update=[True])
