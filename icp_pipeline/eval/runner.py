@@ -12,7 +12,7 @@ from typing import Protocol
 
 import numpy as np
 
-from icp_pipeline.eval.metrics import episode_metrics
+from icp_pipeline.eval.metrics import coverage_rate, episode_metrics
 from icp_pipeline.methods.base import Decision, EpisodeContext, Method, Observation
 from icp_pipeline.sim.crowd import CrowdConfig, CrowdState, from_scenarios, step, termination
 from icp_pipeline.sim.scenario import Scenario
@@ -114,13 +114,21 @@ def result_metrics(result: EpisodeResult) -> dict:
             radii=np.stack([result.decisions[t].radii for t in plan_t]),
             pred_valid=same_person,
         )
+    human_valid = np.ones(result.humans.shape[:2], bool)
     metrics = episode_metrics(
-        result.robot,
-        result.humans,
-        np.ones(result.humans.shape[:2], bool),
-        result.robot_goal,
-        result.dt,
-        **planning,
+        result.robot, result.humans, human_valid, result.robot_goal, result.dt, **planning
+    )
+    # Diagnostic beside SPEC's CR: the first frame, where humans start from rest and no
+    # predictor can know their direction yet, left out.
+    metrics["cr_after_start"] = (
+        coverage_rate(
+            **planning,
+            humans=result.humans,
+            human_valid=human_valid,
+            computed=planning["plan_t"] > 0,
+        ).rate  # fmt: skip
+        if planning
+        else float("nan")
     )
     decisions = result.decisions
     counters = {
