@@ -50,3 +50,17 @@ table[all_cases].round(3)
 # %%
 for path in write_table1(table, Path(OUT)):
     print("wrote", path)
+
+# %% [markdown]
+# Beside the paper's Table 1 (SPEC §9), for the configurations it has: each cell is
+# "ours / paper" (means). "CR without t=0" leaves out the first frame, where the humans start
+# from rest and no predictor can know their direction yet.
+
+# %%
+from icp_pipeline.analysis.paper import compare_with_paper, comparison_markdown  # noqa: E402
+
+comparison = compare_with_paper(table, runs.cases)
+if len(comparison):
+    text = comparison_markdown(comparison)
+    (Path(OUT) / "table1_vs_paper.md").write_text(text + "\n")
+    display(Markdown(text))

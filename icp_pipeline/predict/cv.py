@@ -40,6 +40,12 @@ class Extrapolation(NamedTuple):
 def extrapolation(history: np.ndarray, valid: np.ndarray) -> Extrapolation:
     """Constant-velocity summary of validated input (history (B, A, T_obs, 2) float64, valid
     (B, A, T_obs) bool, as returned by ``check_input``)."""
+    if valid.all():  # the common case, same values as the general one
+        shape = valid.shape[:2]
+        velocity = (history[..., -1, :] - history[..., -2, :]) / TIME_STEP
+        return Extrapolation(
+            history[..., -1, :], velocity, np.zeros(shape, np.int64), np.full(shape, T_OBS)
+        )
     frame = np.arange(T_OBS)
     last1 = np.where(valid, frame, -1).max(axis=-1)  # (B, A), -1 when none
     valid2 = valid & (frame != last1[..., None])

@@ -227,8 +227,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         prog="python -m icp_pipeline.predict.train", description=__doc__.split("\n")[0]
     )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--episodes", type=int, default=6400, help="training episodes")
-    parser.add_argument("--epochs", type=int, default=16)
+    parser.add_argument("--episodes", type=int, default=12800, help="training episodes")
+    parser.add_argument("--epochs", type=int, default=12)
     parser.add_argument("--out", type=Path, default=Path("runs/predictor"))
     parser.add_argument(
         "--threads", type=int, default=1, help="torch threads (1 is deterministic and steady)"

@@ -1,16 +1,19 @@
 """The learned interaction-aware predictor (SPEC §2 ``transformer``).
 
-Per agent, an MLP encodes the observed motion relative to the agent's last valid position (the
-5 relative positions, their validity, the constant-velocity estimate and a robot flag). Attention
-across the agents of a scene (robot included as agent 0; agents with no valid frame masked out as
-keys) takes its weights from an MLP of rotation-invariant pair geometry at t (distance, relative
-and closing speeds, closest approach at constant velocities: what ORCA reacts to), one set per
-head and layer, computed once with matmuls over the agent axis. The first aggregation returns
-each head's attention-weighted relative position and velocity of the others; two residual layers
-then mix the agents' encodings with the same weights. A decoder predicts each human's T_pred
-displacements as offsets from its constant-velocity extrapolation (``cv.extrapolation``). The
-model is translation invariant and computes in float32; the predictor interface is float64
-numpy. One batched call serves every window of an ICP iteration.
+Each agent works in its own frame (x along its constant-velocity heading). Per agent, an MLP
+encodes the observed motion relative to its last valid position (the 5 relative positions, their
+validity, its speed), its position relative to the arena centre (circle-crossing goals lie near
+the 6 m circle about the origin, so this tells when a human will slow down at its goal) and a
+robot flag. Attention across the agents of a scene (robot included as agent 0; agents with no
+valid frame masked out as keys) takes its weights from an MLP of rotation-invariant pair
+geometry at t (distance, relative and closing speeds, closest approach at constant velocities:
+what ORCA reacts to), H heads, computed with matmuls over the agent axis. Each head returns the
+attention-weighted relative position, relative velocity, closest-approach offset and its
+direction of the others, in the query's frame, and mixes the others' encodings with the same
+weights in a residual layer. A decoder predicts each human's T_pred displacements as offsets
+from its constant-velocity extrapolation (``cv.extrapolation``), rotated back to the world
+frame. The model is equivariant to rotations about the origin and computes in float32; the
+predictor interface is float64 numpy. One batched call serves every window of an ICP iteration.
 
 Shapes: ``B`` scenes, ``A`` = 1+N agents, ``N`` humans, ``T_obs``, ``T_pred``, ``D`` width,
 ``E`` pair hidden width, ``H`` heads per layer, ``L`` layers, ``F`` pair features.
@@ -18,6 +21,7 @@ Shapes: ``B`` scenes, ``A`` = 1+N agents, ``N`` humans, ``T_obs``, ``T_pred``, `
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -36,8 +40,12 @@ _AGENT_IN = 3 * T_OBS + 5  # relative positions, validity, velocity, arena posit
 ARENA_RADIUS = 6.0  # m, circle-crossing starts and goals lie near this circle about the origin
 _PAIR_IN = 9  # see pair_features
 _HORIZON = 5.0  # s, ORCA's time horizon, for the closest-approach feature
-_SEEN = 8  # per head: attention-weighted relative position, velocity, closest-approach offset
-# and its direction, each a 2-vector in the query's frame
+_LENGTH = 4.0  # m (and s): the unit of positions and times inside the model
+# per head: attention-weighted relative position, velocity, closest-approach offset and its
+# direction, each a 2-vector in the query's frame
+_SEEN = 8
+_LOGIT_BOUND = 30.0
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
 
 
 @dataclass(frozen=True)
@@ -46,8 +54,8 @@ class ModelConfig:
 
     width: int = 64
     edge_width: int = 16
-    heads: int = 4
-    layers: int = 2
+    heads: int = 8
+    layers: int = 1
     ffn_width: int = 64
     decoder_width: int = 64
 
@@ -62,11 +70,13 @@ class ModelConfig:
 class ModelInput(NamedTuple):
     """Model input, float32 unless said otherwise.
 
-    motion (B, A, 3·T_obs+3): positions relative to the anchor (0 where invalid), validity and
-    the constant-velocity estimate (m/s), all in the agent's own frame (x along its
-    constant-velocity heading), and a robot flag; current (B, A, 2) constant-velocity position at
-    t relative to the robot's (zeros for absent agents); velocity (B, A, 2) m/s; heading (B, A, 2)
-    (cos, sin) of each agent's frame; present (B, A) bool agents with a valid frame.
+    motion (B, A, 3·T_obs+5): in the agent's own frame (x along its constant-velocity heading),
+    positions relative to the anchor (0 where invalid), validity, the constant-velocity
+    estimate (speed, 0) in m/s and the anchor relative to the arena centre / ARENA_RADIUS; then a
+    robot flag. current (B, A, 2) constant-velocity position at t relative to the robot's, in
+    units of 4 m (zeros for absent agents); velocity (B, A, 2) m/s; heading (B, A) complex64
+    unit heading of each agent's frame (a world 2-vector as a complex number times its
+    conjugate is in the agent's frame); present (B, A) bool agents with a valid frame.
     """
 
     motion: torch.Tensor
@@ -96,20 +106,25 @@ def model_input(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np.
     robot = np.zeros((bsz, n_agents, 1))
     robot[:, 0] = 1.0
     motion = np.concatenate(
-        [rel.view(np.float64), valid, speed[..., None], np.zeros_like(robot),
-         arena[..., None].view(np.float64), robot],
+        [
+            rel.view(np.float64),
+            valid,
+            speed[..., None],
+            np.zeros_like(robot),
+            arena[..., None].view(np.float64),
+            robot,
+        ],
         axis=-1,
         dtype=np.float32,
     )
     present = ex.n_valid > 0
     now = ex.anchor + (ex.age * TIME_STEP)[..., None] * ex.velocity
-    current = np.where(present[..., None], now - now[:, :1], 0.0)  # absent agents carry zeros
-    heading_xy = heading[..., None].view(np.float64)  # (B, A, 2) = (cos, sin)
+    current = np.where(present[..., None], (now - now[:, :1]) / _LENGTH, 0.0)  # absent: zeros
     inputs = ModelInput(
         motion=torch.from_numpy(motion),
         current=torch.from_numpy(current.astype(np.float32)),
         velocity=torch.from_numpy(ex.velocity.astype(np.float32)),
-        heading=torch.from_numpy(heading_xy.astype(np.float32)),
+        heading=torch.from_numpy(heading.astype(np.complex64)),
         present=torch.from_numpy(present),
     )
     return inputs, ex.positions()[:, 1:]
@@ -126,14 +141,16 @@ def _mlp(sizes: list[int]) -> nn.Sequential:
 
 def pair_features(
     current: torch.Tensor, velocity: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Rotation-invariant geometry of every (query i, key j) pair at t.
 
-    current, velocity: (B, A, 2), agent 0 the robot. Returns (F = 9, B, A, A): distance, relative
-    speed, closing speed, speed of i toward j, speed of j toward i, time and distance of the
-    closest approach within ``_HORIZON`` s at constant velocities (what ORCA reacts to), whether
-    j is the robot, and a constant 1 (the bias of the next layer); and the time of closest
-    approach (B, A, A) in s. Inner products come from one Gram matrix.
+    current (B, A, 2) positions in units of ``_LENGTH`` m, velocity (B, A, 2) m/s; agent 0 the
+    robot. Times are in units of ``_LENGTH`` s. Returns features (F = 9, B, A, A): distance,
+    relative speed, then scaled by 1 / (distance + 0.1) the closing rate, the speed of i toward j
+    and of j toward i; time and distance of the closest approach within ``_HORIZON`` s at
+    constant velocities (what ORCA reacts to), whether j is the robot, a constant 1 (the bias of
+    the next layer); and the closest-approach time and distance themselves (B, A, A). Inner
+    products come from one Gram matrix.
     """
     n_agents = current.shape[1]
     both = torch.cat([current, velocity], dim=1)  # (B, 2A, 2)
@@ -142,31 +159,22 @@ def pair_features(
     vv, vp = gram[:, n_agents:, n_agents:], gram[:, n_agents:, :n_agents]  # v_i·v_j, v_i·p_j
     p2, v2 = pp.diagonal(dim1=1, dim2=2), vv.diagonal(dim1=1, dim2=2)
     pv_self = pv.diagonal(dim1=1, dim2=2)
-    dist2 = (p2[:, :, None] + p2[:, None, :] - 2.0 * pp).clamp_min(0.0)
-    speed2 = (v2[:, :, None] + v2[:, None, :] - 2.0 * vv).clamp_min(0.0)
+    dist2 = (p2[:, :, None] + p2[:, None, :] - 2.0 * pp).clamp_min_(0.0)
+    speed2 = (v2[:, :, None] + v2[:, None, :] - 2.0 * vv).clamp_min_(0.0)
     toward_i = vp - pv_self[:, :, None]  # (p_j - p_i)·v_i
     toward_j = pv_self[:, None, :] - pv  # (p_j - p_i)·v_j
     dp_dv = toward_j - toward_i
-    dist = dist2.sqrt()
-    inv = 1.0 / (dist + 0.1)
-    t_min = (-dp_dv / (speed2 + 1e-3)).clamp(0.0, _HORIZON)
-    d_min = (dist2 + t_min * (2.0 * dp_dv + t_min * speed2)).clamp_min(0.0).sqrt()
+    t_min = (dp_dv / (speed2 + 1e-3)).neg_().clamp_(0.0, _HORIZON / _LENGTH)
+    d_min = (dist2 + t_min * (2.0 * dp_dv + t_min * speed2)).clamp_min_(0.0).sqrt_()
+    dist = dist2.sqrt_()
     robot = torch.zeros_like(dist)
     robot[:, :, 0] = 1.0
+    ones = torch.ones_like(dist)
     feats = torch.stack(
-        [
-            dist * 0.25,
-            speed2.sqrt(),
-            -dp_dv * inv,
-            toward_i * inv,
-            -toward_j * inv,
-            t_min * 0.2,
-            d_min * 0.25,
-            robot,
-            torch.ones_like(dist),
-        ]
+        [dist, speed2.sqrt_(), dp_dv, toward_i, toward_j, t_min, d_min, robot, ones]
     )
-    return feats, t_min
+    feats[2:5] *= (dist + 0.1).reciprocal_()
+    return feats, t_min, d_min
 
 
 class InteractionLayer(nn.Module):
@@ -193,9 +201,10 @@ class InteractionTransformer(nn.Module):
     """Offsets (B, N, T_pred, 2) from the humans' constant-velocity extrapolation.
 
     Attention weights of every layer and head come from an MLP of the pair geometry
-    (``pair_features``), softmax over the unmasked keys (an agent always sees itself); the first
-    aggregation also returns each head's attention-weighted relative position and velocity of the
-    others, added to the agent encoding, so that the layers know where the attended agents are.
+    (``pair_features``), softmax over the unmasked keys (an agent always sees itself); a first
+    aggregation returns each head's attention-weighted pair vectors (``_SEEN``), added to the
+    agent encoding, so that the layers know where the attended agents are and whether they are
+    on a collision course.
     """
 
     def __init__(self, config: ModelConfig, generator: torch.Generator | None = None) -> None:
@@ -228,51 +237,68 @@ class InteractionTransformer(nn.Module):
         self, current: torch.Tensor, velocity: torch.Tensor, present: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Attention weights (H·L, B, A, A) of query i on key j, masked keys (absent agents other
-        than i itself) exactly 0, and the time of closest approach (B, A, A).
-        current, velocity (B, A, 2); present (B, A) bool."""
+        than i itself) exactly 0, and the time and distance of closest approach (B, A, A).
+        current, velocity (B, A, 2) as in ``pair_features``; present (B, A) bool."""
         bsz, n_agents = present.shape
-        feats, t_min = pair_features(current, velocity)
+        feats, t_min, d_min = pair_features(current, velocity)
         hidden = (self.pair_hidden.weight @ feats.view(_PAIR_IN, -1)).relu_()  # (E, B·A·A)
         logits = self.pair_logits.weight @ hidden
         logits = logits.view(-1, bsz, n_agents, n_agents)  # (H·L, B, A, A)
         eye = torch.eye(n_agents, dtype=torch.bool, device=present.device)
+        # bounded logits need no max subtraction; masked keys get exp(-inf) = 0
+        logits.clamp_(-_LOGIT_BOUND, _LOGIT_BOUND)
         logits.masked_fill_(~present[:, None, :] & ~eye, -math.inf)
-        weights = (logits - logits.amax(dim=-1, keepdim=True)).exp_()
-        return weights / weights.sum(dim=-1, keepdim=True), t_min
+        weights = logits.exp_()
+        return weights / weights.sum(dim=-1, keepdim=True), t_min, d_min
 
     def forward(self, inputs: ModelInput) -> torch.Tensor:
-        """``ModelInput`` of B scenes with A = 1+N agents -> world-frame offsets (B, N, T_pred, 2)."""
+        """``ModelInput`` of B scenes, A = 1+N agents -> world-frame offsets (B, N, T_pred, 2)."""
         motion, current, velocity, heading, present = inputs
         bsz, n_agents = present.shape
         h = self.config.heads
-        weights, t_min = self.attention(current, velocity, present)
-        dp = current[:, None, :, :] - current[:, :, None, :]  # (B, A, A, 2): key j minus query i
-        dv = velocity[:, None, :, :] - velocity[:, :, None, :]
-        closest = dp + dv * t_min[..., None]
-        unit = closest / (torch.linalg.vector_norm(closest, dim=-1, keepdim=True) + 0.1)
-        pairs = torch.cat([dp * 0.25, dv, closest * 0.25, unit], dim=-1)  # (B, A, A, _SEEN)
+        weights, t_min, d_min = self.attention(current, velocity, present)
+        state = torch.cat([current, velocity], dim=-1)
+        rel = state[:, None, :, :] - state[:, :, None, :]  # (B, A, A, 4): key j minus query i
+        closest = rel[..., :2] + rel[..., 2:] * t_min[..., None]
+        unit = closest / (d_min[..., None] + 0.1)
+        pairs = torch.cat([rel, closest, unit], dim=-1)  # (B, A, A, _SEEN)
         seen = weights.permute(1, 2, 0, 3) @ pairs  # (B, A, H·L, _SEEN), world frame
-        seen = seen.view(bsz, n_agents, -1, _SEEN // 2, 2)
-        c, s = heading[:, :, None, None, 0], heading[:, :, None, None, 1]
-        x_w, y_w = seen[..., 0], seen[..., 1]
-        seen = torch.stack([c * x_w + s * y_w, c * y_w - s * x_w], dim=-1)  # query's frame
-        x = self.encoder(motion) + self.geometry(seen.reshape(bsz, n_agents, -1))
+        seen = torch.view_as_complex(seen.view(bsz, n_agents, -1, 2)) * heading.conj()[..., None]
+        seen = torch.view_as_real(seen).view(bsz, n_agents, -1)  # 2-vectors in the query's frame
+        x = self.encoder(motion) + self.geometry(seen)
         weights = weights.transpose(0, 1)  # (B, H·L, A, A)
         for k, layer in enumerate(self.layers):
             x = layer(x, weights[:, k * h : (k + 1) * h])
-        out = self.decoder(self.norm(x))[:, 1:].view(bsz, n_agents - 1, T_PRED, 2)
-        c, s = heading[:, 1:, None, 0:1], heading[:, 1:, None, 1:2]
-        x_a, y_a = out[..., :1], out[..., 1:]
-        return torch.cat([c * x_a - s * y_a, s * x_a + c * y_a], dim=-1)
+        out = self.decoder(self.norm(x)).view(bsz, n_agents, T_PRED, 2)[:, 1:]
+        return torch.view_as_real(torch.view_as_complex(out) * heading[:, 1:, None])  # world
+
+
+def retain_freed_memory() -> None:
+    """Keep freed heap memory for reuse rather than returning it to the OS (glibc; process-wide).
+
+    Measured on this project's 2-core VMs: glibc gives the heap back after almost every 112-scene
+    call, and touching the ~1-2.5 MB of fresh pages again costs 0.5-1.5 ms (page faults) per
+    call. Raising M_MMAP_THRESHOLD to 32 MB and M_TRIM_THRESHOLD to 256 MB removes them; the
+    process keeps up to that much freed memory. Does nothing where ``mallopt`` is unavailable.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt(_M_MMAP_THRESHOLD, 32 << 20)
+    mallopt(_M_TRIM_THRESHOLD, 256 << 20)
 
 
 class TransformerPredictor:
     """``Predictor`` around a trained ``InteractionTransformer`` (inference in float32, one batched
     call under ``torch.inference_mode``). Thread count is the caller's choice
-    (``torch.set_num_threads(1)`` is steadier on a shared machine)."""
+    (``torch.set_num_threads(1)`` is steadier on a shared machine). ``retain_memory`` calls
+    ``retain_freed_memory`` (process-wide allocator setting, see there)."""
 
-    def __init__(self, model: InteractionTransformer) -> None:
+    def __init__(self, model: InteractionTransformer, retain_memory: bool = True) -> None:
         self.model = model.eval()
+        if retain_memory:
+            retain_freed_memory()
 
     @classmethod
     def from_checkpoint(cls, path: str | Path | None = None) -> TransformerPredictor:

@@ -129,14 +129,17 @@ def test_masked_entries_do_not_influence_predictions(perturbed_model):
     assert not np.allclose(predictor.predict(moved, valid)[:, 0], base[:, 0])
 
 
-def test_transformer_is_deterministic_and_translation_invariant(perturbed_model):
+def test_transformer_is_deterministic_and_rotation_equivariant(perturbed_model):
     predictor = TransformerPredictor(perturbed_model)
     history, _ = straight_scene(b=3, n=4, seed=2)
     valid = np.ones(history.shape[:3], dtype=bool)
+    valid[0, 2, :2] = False
     a, b = predictor.predict(history, valid), predictor.predict(history, valid)
     np.testing.assert_array_equal(a, b)
-    shifted = predictor.predict(history + np.array([3.0, -2.0]), valid)
-    np.testing.assert_allclose(shifted - np.array([3.0, -2.0]), a, atol=1e-5)
+    angle = 0.7  # rotating the scene about the arena centre rotates the predictions
+    rot = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    rotated = predictor.predict(history @ rot.T, valid)
+    np.testing.assert_allclose(rotated, a @ rot.T, atol=1e-4)
 
 
 def test_untrained_model_predicts_constant_velocity(model):
@@ -157,7 +160,7 @@ def test_checkpoint_round_trip(tmp_path, perturbed_model):
     valid = np.ones(history.shape[:3], dtype=bool)
     np.testing.assert_array_equal(
         loaded.predict(history, valid),
-        TransformerPredictor(perturbed_model).predict(history, valid),
+        TransformerPredictor(perturbed_model, retain_memory=False).predict(history, valid),
     )
     assert isinstance(torch.load(path, weights_only=True), dict)
 
