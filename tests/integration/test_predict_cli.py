@@ -13,20 +13,16 @@ def run(*args, timeout=120):
     )
 
 
+def train_tiny(out):
+    """Train on two episodes for one epoch (seed 3) into ``out``."""
+    return run("icp_pipeline.predict.train", "--seed", "3", "--episodes", "2", "--epochs", "1",
+               "--out", str(out))  # fmt: skip
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("predictor")
-    proc = run(
-        "icp_pipeline.predict.train",
-        "--seed",
-        "3",
-        "--episodes",
-        "2",
-        "--epochs",
-        "1",
-        "--out",
-        str(out),
-    )
+    proc = train_tiny(out)
     assert proc.returncode == 0, proc.stderr
     return out, proc
 
@@ -43,17 +39,7 @@ def test_train_writes_checkpoint_and_card(trained):
 
 def test_same_seed_same_validation_metrics(trained, tmp_path):
     out, _ = trained
-    proc = run(
-        "icp_pipeline.predict.train",
-        "--seed",
-        "3",
-        "--episodes",
-        "2",
-        "--epochs",
-        "1",
-        "--out",
-        str(tmp_path),
-    )
+    proc = train_tiny(tmp_path)
     assert proc.returncode == 0, proc.stderr
     first = json.loads((out / "transformer.json").read_text())["validation"]
     assert json.loads((tmp_path / "transformer.json").read_text())["validation"] == first
