@@ -8,6 +8,7 @@ import numpy as np
 
 from icp_pipeline.conformal.adaptive import AGGREGATIONS, AciState, acp_step
 from icp_pipeline.methods.base import Decision, EpisodeContext, Observation
+from icp_pipeline.methods.calibration import check_conformal_args
 from icp_pipeline.methods.mpc import MpcMethod
 from icp_pipeline.plan.plan import Planner
 from icp_pipeline.predict.base import Predictor
@@ -40,8 +41,7 @@ class Acp(MpcMethod):
             raise ValueError(f"aggregation: {aggregation!r} is not one of {AGGREGATIONS}")
         if not gamma > 0:
             raise ValueError(f"gamma: must be > 0, got {gamma}")
-        if not 0.0 < alpha < 1.0:
-            raise ValueError(f"alpha: must lie in (0, 1), got {alpha}")
+        check_conformal_args(alpha)
         if int(window) != window or window < 1:
             raise ValueError(f"window: must be an integer >= 1, got {window}")
         self.name = "acp_a" if aggregation == "mean" else "acp_w"

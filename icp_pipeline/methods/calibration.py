@@ -95,11 +95,13 @@ def calibration_config(crowd: CrowdConfig, robot_visible: bool) -> CrowdConfig:
     return replace(crowd, goal_shifts=True, end_goal_changes=False, robot_visible=robot_visible)
 
 
-def check_conformal_args(alpha: float, undersized: str, cs: int | None = None) -> None:
-    """ValueError naming the key when alpha, undersized or cs is out of range."""
+def check_conformal_args(
+    alpha: float, undersized: str | None = None, cs: int | None = None
+) -> None:
+    """ValueError naming the key when alpha, undersized or cs (those given) is out of range."""
     if not 0.0 < alpha < 1.0:
         raise ValueError(f"alpha: must lie in (0, 1), got {alpha}")
-    if undersized not in UNDERSIZED_RULES:
+    if undersized is not None and undersized not in UNDERSIZED_RULES:
         raise ValueError(f"undersized: {undersized!r} is not one of {UNDERSIZED_RULES}")
     if cs is not None and (int(cs) != cs or cs < 1):
         raise ValueError(f"cs: must be an integer >= 1, got {cs}")
