@@ -36,14 +36,12 @@ def main(cfg: DictConfig) -> None:
     plain = OmegaConf.to_container(cfg, resolve=True)
     job_dir = Path(HydraConfig.get().runtime.output_dir)
     print(f"job folder: {job_dir}")
+
+    def progress(cases: list[int]):
+        return tqdm(cases, desc=plain["run_name"], unit="case") if plain["progress"] else cases
+
     try:
-        cases = run_job(
-            plain,
-            job_dir,
-            progress=(lambda xs: tqdm(xs, desc=plain["run_name"], unit="case"))
-            if plain["progress"]
-            else None,
-        )
+        cases = run_job(plain, job_dir, progress=progress)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
