@@ -16,7 +16,8 @@ from icp_pipeline.predict.base import Predictor
 from icp_pipeline.sim.crowd import CrowdConfig
 from icp_pipeline.sim.scenario import CircleCrossingConfig
 
-METHODS = ("icp", "offcp", "acp_a", "acp_w", "nominal", "orca")
+MPC_METHODS = {"icp": Icp, "offcp": OffCp, "acp_a": Acp, "acp_w": Acp, "nominal": NominalMpc}
+METHODS = (*MPC_METHODS, "orca")
 PREDICTORS = ("cv", "transformer")
 PLANNERS = ("scp_osqp", "cvxpy")
 HUMAN_MODELS = ("orca", "social_force")
@@ -125,36 +126,9 @@ def make_method(cfg: dict, predictor: Predictor) -> Method:
     p = cfg["planner"]
     mpc = MpcConfig(velocity_limit=p["velocity_limit"], horizon=p["horizon"], dt=dt)
     planner = (ScpOsqpPlanner if p["name"] == "scp_osqp" else CvxpyPlanner)(mpc)
-    es = m["es"]
-    if m["name"] == "icp":
-        return Icp(
-            predictor,
-            planner,
-            es,
-            dt,
-            ni=m["ni"],
-            cs=m["cs"],
-            alpha=m["alpha"],
-            undersized=m["undersized"],
-            human_goals=m["human_goals"],
-        )
-    if m["name"] == "offcp":
-        return OffCp(
-            predictor, planner, es, dt, cs=m["cs"], alpha=m["alpha"], undersized=m["undersized"]
-        )
-    if m["name"] in ("acp_a", "acp_w"):
-        return Acp(
-            predictor,
-            planner,
-            es,
-            dt,
-            aggregation=m["aggregation"],
-            gamma=m["gamma"],
-            alpha=m["alpha"],
-            window=m["window"],
-            uncalibrated_update=m["uncalibrated_update"],
-        )
-    return NominalMpc(predictor, planner, es, dt)
+    # The method group's keys are the constructor's keyword arguments, name and es aside.
+    options = {k: v for k, v in m.items() if k not in ("name", "es")}
+    return MPC_METHODS[m["name"]](predictor, planner, m["es"], dt, **options)
 
 
 def shard_cases(cfg: dict) -> list[int]:

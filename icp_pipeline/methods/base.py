@@ -100,14 +100,15 @@ class PlanCache:
     def store(self, positions: np.ndarray) -> None:
         self.positions = np.array(positions, dtype=np.float64)
 
-    def next_velocity(self, here: np.ndarray) -> tuple[np.ndarray, bool]:
-        """The velocity toward the cache's next point, and whether the cache was exhausted."""
+    def next_velocity(self, here: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """Execute one step: the velocity (2,) toward the cache's next point and the plan in
+        force (K, 2), starting at ``here``; (zero velocity, None) once the cache is used up."""
         if self.positions is None or self.positions.shape[0] < 2:
-            return np.zeros(2), True
+            return np.zeros(2), None
         self.positions[0] = here
-        velocity = (self.positions[1] - here) / self.dt
+        in_force = self.positions.copy()
         self.positions = self.positions[1:]
-        return velocity, False
+        return (in_force[1] - here) / self.dt, in_force
 
 
 def check_execution_scheme(es: str) -> str:

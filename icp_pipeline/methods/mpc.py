@@ -51,11 +51,8 @@ class MpcMethod:
         if replans_at(observation.t, self.es):
             decision.planned = True
             self.plan(observation, decision)
-        here = observation.state.robot_pos[0]
-        if self.cache.positions is not None:
-            self.cache.positions[0] = here  # the plan in force starts where the robot is
-            decision.plan = self.cache.positions.copy()
-        decision.velocity, decision.cache_exhausted = self.cache.next_velocity(here)
+        decision.velocity, decision.plan = self.cache.next_velocity(observation.state.robot_pos[0])
+        decision.cache_exhausted = decision.plan is None
         return decision
 
     # -- hooks -------------------------------------------------------------------------------
