@@ -13,14 +13,13 @@ from icp_pipeline.methods import Acp, Icp, Method, NominalMpc, OffCp, OrcaRobot
 from icp_pipeline.methods.base import EXECUTION_SCHEMES
 from icp_pipeline.plan import CvxpyPlanner, MpcConfig, ScpOsqpPlanner
 from icp_pipeline.predict.base import Predictor
-from icp_pipeline.sim.crowd import CrowdConfig
+from icp_pipeline.sim.crowd import HUMAN_MODELS, CrowdConfig
 from icp_pipeline.sim.scenario import CircleCrossingConfig
 
 MPC_METHODS = {"icp": Icp, "offcp": OffCp, "acp_a": Acp, "acp_w": Acp, "nominal": NominalMpc}
 METHODS = (*MPC_METHODS, "orca")
 PREDICTORS = ("cv", "transformer")
 PLANNERS = ("scp_osqp", "cvxpy")
-HUMAN_MODELS = ("orca", "social_force")
 
 
 class ConfigError(ValueError):

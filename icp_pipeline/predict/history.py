@@ -56,7 +56,7 @@ def history_from_frames(
     """The predictor input at the last recorded frame t of one episode.
 
     positions: (T, 1+N, 2) robot (agent 0) and humans per frame; human_id: (T, N) int;
-    frame_valid: (T,) bool recorded frames, a prefix such as ``Rollout.frame_valid`` (default all);
+    frame_valid: (T,) bool recorded frames, a prefix of recorded frames (default all);
     t = the last recorded frame.
     Returns history (1+N, T_obs, 2) float64 (frames t-T_obs+1..t, padded at the front) and
     valid (1+N, T_obs) bool.

@@ -10,7 +10,7 @@ step serves single steps and whole calibration rollouts (``rollout``).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -124,11 +124,6 @@ class CrowdState:
     @property
     def n_humans(self) -> int:
         return self.human_pos.shape[1]
-
-    def episode(self, b: int) -> CrowdState:
-        """Episode ``b`` alone, as a batch of one."""
-        fields = {k: v[b : b + 1] for k, v in self.__dict__.items() if isinstance(v, np.ndarray)}
-        return replace(self, **fields)
 
 
 def _draw_goal_dynamics(state_arrays: dict, b: int, config: CrowdConfig, rng: np.random.Generator):
@@ -520,11 +515,6 @@ class Rollout:
     human_id: np.ndarray
     n_frames: np.ndarray
     skipped_goal_events: np.ndarray
-
-    @property
-    def frame_valid(self) -> np.ndarray:
-        """(B, T+1) bool: frames that were recorded."""
-        return np.arange(self.robot.shape[1])[None, :] < self.n_frames[:, None]
 
 
 def rollout(state: CrowdState, robot_path, config: CrowdConfig) -> Rollout:
