@@ -5,7 +5,7 @@ Layout of a job folder:
   cases/NNNNN.parquet  one row per finished case, written atomically (resume skips these)
   steps/NNNNN.parquet  one row per planning step of that case
   logs/case_NNNNN.mcap, logs/case_NNNNN.rrd   recordings (per the record group)
-  cases.parquet, steps.parquet   all finished cases of the folder, rebuilt after every case
+  cases.parquet, steps.parquet   all finished cases, rebuilt when a run ends (or a case fails)
   manifest.json        config hash, seeds, versions, git state, SHA-256 of every artefact
 """
 
