@@ -38,6 +38,8 @@ from torch import nn
 
 from icp_pipeline.predict.base import T_OBS, T_PRED, TIME_STEP, check_input
 from icp_pipeline.predict.cv import extrapolation
+from icp_pipeline.predict.pair_kernels import SEEN as _SEEN
+from icp_pipeline.predict.pair_kernels import attend_kernel, pair_features_kernel
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "transformer.pt"
 CHECKPOINT_FORMAT = "icp_pipeline.predict.transformer/1"
@@ -46,9 +48,6 @@ ARENA_RADIUS = 6.0  # m, circle-crossing starts and goals lie near this circle a
 _PAIR_IN = 9  # see pair_features
 _HORIZON = 5.0  # s, ORCA's time horizon, for the closest-approach feature
 _LENGTH = 4.0  # m (and s): the unit of positions and times inside the model
-# per head: attention-weighted relative position, velocity, closest-approach offset and its
-# direction, each a 2-vector in the query's frame
-_SEEN = 8
 _LOGIT_BOUND = 30.0
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
 
@@ -424,8 +423,47 @@ class InteractionTransformer(nn.Module):
         weights = weights.transpose(0, 1)  # (B, H·L, A, A)
         for k, layer in enumerate(self.layers):
             x = layer(x, weights[:, k * h : (k + 1) * h])
+        return self._decode(x, heading)
+
+    def _decode(self, x: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
+        """Agent encodings (B, A, D) -> world-frame offsets (B, N, T_pred, 2)."""
+        bsz, n_agents = heading.shape
         out = self.decoder(self.norm(x)).view(bsz, n_agents, T_PRED, 2)[:, 1:]
         return torch.view_as_real(torch.view_as_complex(out) * heading[:, 1:, None])  # world
+
+    @torch.inference_mode()
+    def infer(self, inputs: ModelInput) -> torch.Tensor:
+        """``forward`` under inference mode, its pair stages compiled (``pair_kernels``): about
+        0.7x its time on an ICP iteration's windows, and closer to the float64 evaluation of
+        ``forward`` than ``forward`` in float32 is (its Gram-matrix distances lose digits)."""
+        motion, current, velocity, heading, present = inputs
+        bsz, n_agents = present.shape
+        h, n_maps = self.config.heads, self.config.heads * self.config.layers
+        shape = (bsz, n_agents, n_agents)
+        feats = np.empty((_PAIR_IN, *shape), dtype=np.float32)
+        t_min, d_min = np.empty(shape, dtype=np.float32), np.empty(shape, dtype=np.float32)
+        arrays = current.numpy(), velocity.numpy()
+        pair_features_kernel(*arrays, _HORIZON / _LENGTH, feats, t_min, d_min)
+        hidden = (self.pair_hidden.weight @ torch.from_numpy(feats).view(_PAIR_IN, -1)).relu_()
+        logits = (self.pair_logits.weight @ hidden).view(n_maps, *shape)
+        scores = logits.clamp_(-_LOGIT_BOUND, _LOGIT_BOUND).exp_()  # masked in attend_kernel
+        weights = np.empty((bsz, n_maps, n_agents, n_agents), dtype=np.float32)
+        by_query = np.empty((bsz * n_agents, n_maps, n_agents), dtype=np.float32)
+        pairs = np.empty((bsz * n_agents, n_agents, _SEEN), dtype=np.float32)
+        kernel_args = (scores.numpy(), present.numpy(), *arrays, heading.numpy(), t_min, d_min)
+        attend_kernel(*kernel_args, weights, by_query.reshape(bsz, n_agents, n_maps, n_agents),
+                      pairs.reshape(bsz, n_agents, n_agents, _SEEN))  # fmt: skip
+        seen = torch.from_numpy(by_query) @ torch.from_numpy(pairs)  # (B·A, K, _SEEN)
+        flat = (bsz * n_agents, -1)
+        encoder, geometry = self.encoder, self.geometry
+        x = torch.addmm(encoder[0].bias, motion.view(flat), encoder[0].weight.t()).relu_()
+        x = torch.addmm(encoder[2].bias, x, encoder[2].weight.t())
+        x = torch.addmm(x, seen.view(flat), geometry.weight.t())
+        x = (x + geometry.bias).view(bsz, n_agents, -1)
+        weights = torch.from_numpy(weights)  # (B, H·L, A, A): each layer's slice is contiguous
+        for k, layer in enumerate(self.layers):
+            x = layer(x, weights[:, k * h : (k + 1) * h])
+        return self._decode(x, heading)
 
 
 def retain_freed_memory() -> None:
@@ -499,9 +537,7 @@ class TransformerPredictor:
             inputs, cv = model_input(*check_input(history, valid))
         if cv.shape[1] == 0:
             return cv
-        with torch.inference_mode():
-            offsets = self.model(inputs)
-        return cv + offsets.numpy().astype(np.float64)
+        return cv + self.model.infer(inputs).numpy().astype(np.float64)
 
 
 def read_card(checkpoint: Path) -> dict:

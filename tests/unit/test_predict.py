@@ -364,3 +364,30 @@ def test_compiled_model_input_equals_the_numpy_reference():
         h, v = np.zeros((1, 2, T_OBS, 2)), np.ones((1, 2, T_OBS), bool)
         h[0, 1, 2, 0] = np.inf
         model_input(h, v)
+
+
+def test_compiled_inference_equals_the_float64_forward(perturbed_model):
+    """``infer`` (pair stages compiled) is the training ``forward``: within 5e-6 m of forward
+    evaluated in float64, on scenes with absent and partly observed agents, one agent to 21."""
+    from copy import deepcopy
+
+    from icp_pipeline.predict.transformer import ModelInput, model_input
+
+    def widen(x: torch.Tensor) -> torch.Tensor:
+        if x.is_complex():
+            return x.to(torch.complex128)
+        return x.double() if x.is_floating_point() else x
+
+    double = deepcopy(perturbed_model).double()
+    rng = np.random.default_rng(5)
+    for b, a in ((1, 1), (1, 11), (112, 11), (9, 21)):
+        history = rng.normal(0, 3, (b, a, 1, 2)) + np.cumsum(rng.normal(0, 0.3, (b, a, 5, 2)), 2)
+        valid = rng.random((b, a, T_OBS)) < 0.8
+        valid[:, a // 2] = False  # an absent agent
+        inputs, _ = model_input(history, valid)
+        wide = ModelInput(*(widen(x) for x in inputs))
+        with torch.no_grad():
+            want = double(wide)
+        got = perturbed_model.infer(inputs)
+        assert got.dtype == torch.float32 and got.shape == want.shape == (b, a - 1, T_PRED, 2)
+        torch.testing.assert_close(got.double(), want, rtol=0, atol=5e-6)
