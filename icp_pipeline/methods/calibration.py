@@ -227,9 +227,11 @@ def calibrate(
     predicted = predictor.predict(history, valid)
     timings["predict_calibration"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    scores = np.linalg.norm(predicted - target, axis=-1).reshape(-1, t_pred)  # (W·N, T_pred)
-    mask = target_valid.reshape(-1, t_pred)
-    result = radii_per_step(scores, mask, alpha, undersized)
-    timings["quantile"] = time.perf_counter() - tic
+    error = predicted - target
+    # |error| as np.linalg.norm computes it (x² + y², then the root), without its overhead
+    scores = np.sqrt(error[..., 0] * error[..., 0] + error[..., 1] * error[..., 1])
+    scores, mask = scores.reshape(-1, t_pred), target_valid.reshape(-1, t_pred)  # (W·N, T_pred)
     per_tau = tuple(scores[mask[:, j], j] for j in range(t_pred))
+    result = radii_per_step(per_tau, None, alpha, undersized)
+    timings["quantile"] = time.perf_counter() - tic
     return CalibrationResult(result.radii, result.n, result.n_undersized, skipped, timings, per_tau)
