@@ -161,6 +161,15 @@ class JobSpec:
             parts.append(f"shard{shard['index']}of{shard['count']}")
         return "_".join(parts)
 
+    @cached_property
+    def identity_row(self) -> pd.DataFrame:
+        """``identity_frame`` of ``columns()``, one row (built once: it costs milliseconds)."""
+        return identity_frame(self.columns(), 1)
+
+    def identity_rows(self, rows: int) -> pd.DataFrame:
+        """``identity_frame(self.columns(), rows)``, repeated from ``identity_row``."""
+        return self.identity_row.iloc[np.zeros(rows, dtype=np.int64)].reset_index(drop=True)
+
     def columns(self) -> dict[str, object]:
         """The identity columns of the result tables: group choices, humans, seed, the hash and
         every scalar setting of the method (None where a setting does not apply)."""

@@ -33,6 +33,8 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
 import yaml
 from filelock import FileLock, Timeout
 
@@ -107,12 +109,28 @@ def read_json(path: Path) -> dict:
 
 def read_parquet(path: Path) -> pd.DataFrame:
     """A table from ``path``; JobFolderError naming the file when it is missing or damaged."""
+    return read_arrow(path).to_pandas()
+
+
+def read_arrow(path: Path) -> pa.Table:
+    """``read_parquet`` as an Arrow table (with the pandas metadata that restores the frame)."""
     try:
-        return pd.read_parquet(path)
+        return pq.read_table(path)
     except FileNotFoundError:
         raise JobFolderError(f"{path}: missing") from None
     except Exception as err:  # pyarrow raises several types for a damaged file
         raise JobFolderError(f"{path}: not a readable parquet table ({err})") from None
+
+
+def concat_tables(parts: list[pa.Table]) -> pd.DataFrame:
+    """The frames of ``parts`` concatenated (as ``pd.concat(ignore_index=True)`` of each one's
+    ``to_pandas()``); tables of one schema, the usual case, are joined in Arrow and converted
+    once, several times faster for a job's hundreds of one-case files."""
+    if not parts:
+        return pd.DataFrame()
+    if all(part.schema.equals(parts[0].schema, check_metadata=True) for part in parts):
+        return pa.concat_tables(parts).to_pandas()
+    return pd.concat([part.to_pandas() for part in parts], ignore_index=True)
 
 
 def expected_logs(spec: JobSpec) -> tuple[str, ...]:
@@ -378,7 +396,7 @@ class JobFolder:
             frames = {}
             if not found:
                 try:
-                    frames = {t: read_parquet(self.case_file(t, case)) for t in TABLES}
+                    frames = {t: read_arrow(self.case_file(t, case)) for t in TABLES}
                 except JobFolderError as err:
                     found = [str(err)]
             if found:
@@ -394,7 +412,7 @@ class JobFolder:
                 parts[table].append(frames[table])
         tables = {}
         for table in TABLES:
-            frame = pd.concat(parts[table], ignore_index=True) if parts[table] else pd.DataFrame()
+            frame = concat_tables(parts[table])
             try:
                 write_parquet(frame, self.merged(table))
             except OSError as err:

@@ -17,7 +17,7 @@ import pandas as pd
 from icp_pipeline.eval.metrics import aggregate
 from icp_pipeline.eval.runner import EpisodeResult, result_metrics, run_episode
 from icp_pipeline.instantiate import Components
-from icp_pipeline.job import JobSpec, case_generators, identity_frame
+from icp_pipeline.job import JobSpec, case_generators
 from icp_pipeline.jobdir import JobFolder, JobFolderError, expected_logs
 from icp_pipeline.record.manifest import (
     case_provenance,
@@ -68,8 +68,7 @@ def steps_frame(result: EpisodeResult, case: int) -> pd.DataFrame:
 
 def with_identity(spec: JobSpec, frame: pd.DataFrame) -> pd.DataFrame:
     """``frame`` with the spec's identity columns in front (nullable dtypes)."""
-    identity = identity_frame(spec.columns(), len(frame))
-    return pd.concat([identity, frame.reset_index(drop=True)], axis=1)
+    return pd.concat([spec.identity_rows(len(frame)), frame.reset_index(drop=True)], axis=1)
 
 
 def run_case(

@@ -436,3 +436,31 @@ def test_a_folder_holding_another_job_or_a_damaged_config_is_refused(job, tmp_pa
     out = run(other, "cases=2")
     assert out.returncode == 2 and f"{other / 'config.yaml'}: not readable YAML" in out.stderr
     assert "Traceback" not in out.stderr
+
+
+def test_merging_in_arrow_equals_concatenating_the_frames(tmp_path):
+    """``concat_tables`` gives ``pd.concat`` of the read frames: nullable, string, float and
+    empty tables alike, and tables whose columns differ (cases of another code version)."""
+    import pyarrow as pa
+
+    from icp_pipeline.jobdir import concat_tables, read_arrow, write_parquet
+
+    frames = [
+        pd.DataFrame({"case": [k], "method": pd.array(["icp"], dtype="string"),
+                      "ni": pd.array([None if k == 1 else 3], dtype="Int64"),
+                      "cr": [0.5 + k], "outcome": ["reach_goal"]})
+        for k in range(3)
+    ]  # fmt: skip
+    frames.append(frames[0].iloc[:0])  # a case with no planning step
+    paths = []
+    for k, frame in enumerate(frames):
+        write_parquet(frame, tmp_path / f"{k}.parquet")
+        paths.append(tmp_path / f"{k}.parquet")
+    tables = [read_arrow(p) for p in paths]
+    want = pd.concat([t.to_pandas() for t in tables], ignore_index=True)
+    pd.testing.assert_frame_equal(concat_tables(tables), want, check_exact=True)
+    other = pa.Table.from_pandas(frames[0].assign(extra=1.0), preserve_index=False)
+    mixed = [*tables, other]
+    want = pd.concat([t.to_pandas() for t in mixed], ignore_index=True)
+    pd.testing.assert_frame_equal(concat_tables(mixed), want, check_exact=True)
+    assert concat_tables([]).empty

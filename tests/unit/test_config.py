@@ -87,6 +87,18 @@ def test_identity_changes_with_results_not_with_cases_or_shards():
     assert compose_spec("seed=1").job_hash != base.job_hash
 
 
+@pytest.mark.parametrize("overrides", [(), ("method=orca",), ("method=acp_w", "es=sse")])
+def test_cached_identity_rows_equal_the_built_frame(overrides):
+    import pandas as pd
+
+    from icp_pipeline.job import identity_frame
+
+    spec = compose_spec(*overrides)
+    for rows in (0, 1, 7):
+        want = identity_frame(spec.columns(), rows)
+        pd.testing.assert_frame_equal(spec.identity_rows(rows), want, check_exact=True)
+
+
 def test_checkpoint_counts_by_content_not_path(tmp_path):
     from icp_pipeline.instantiate import SHIPPED_CHECKPOINT
 
