@@ -19,6 +19,9 @@ from numba import njit
 
 RVO_EPSILON = 1e-5  # RVO2's tolerance for parallel lines
 
+# The linear programs return points as (x, y) tuples: an output array would be allocated per scene
+# and array arguments of calls that stay calls cost atomic reference-count updates.
+
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _det(ax, ay, bx, by):
@@ -26,14 +29,17 @@ def _det(ax, ay, bx, by):
 
 
 @njit(cache=True, error_model="numpy")
-def _linear_program1(lp, ld, line_no, radius, opt_x, opt_y, direction_opt, result):
-    """Optimise on line ``line_no`` subject to lines 0..line_no-1 and the disc; False if empty."""
+def _linear_program1(lp, ld, line_no, radius, opt_x, opt_y, direction_opt):
+    """Optimise on line ``line_no`` subject to lines 0..line_no-1 and the disc.
+
+    Returns (feasible, x, y); x, y are meaningless when infeasible.
+    """
     px, py = lp[line_no, 0], lp[line_no, 1]
     dx, dy = ld[line_no, 0], ld[line_no, 1]
     dot = px * dx + py * dy
     discriminant = dot * dot + radius * radius - (px * px + py * py)
     if discriminant < 0.0:
-        return False
+        return False, 0.0, 0.0
     sqrt_disc = np.sqrt(discriminant)
     t_left = -dot - sqrt_disc
     t_right = -dot + sqrt_disc
@@ -42,7 +48,7 @@ def _linear_program1(lp, ld, line_no, radius, opt_x, opt_y, direction_opt, resul
         numerator = _det(ld[i, 0], ld[i, 1], px - lp[i, 0], py - lp[i, 1])
         if abs(denominator) <= RVO_EPSILON:
             if numerator < 0.0:
-                return False
+                return False, 0.0, 0.0
             continue
         t = numerator / denominator
         if denominator >= 0.0:
@@ -50,46 +56,47 @@ def _linear_program1(lp, ld, line_no, radius, opt_x, opt_y, direction_opt, resul
         else:
             t_left = max(t_left, t)
         if t_left > t_right:
-            return False
+            return False, 0.0, 0.0
     if direction_opt:
         t = t_right if opt_x * dx + opt_y * dy > 0.0 else t_left
     else:
         t = dx * (opt_x - px) + dy * (opt_y - py)
         t = min(max(t, t_left), t_right)
-    result[0] = px + t * dx
-    result[1] = py + t * dy
-    return True
+    return True, px + t * dx, py + t * dy
 
 
 @njit(cache=True, error_model="numpy")
-def _linear_program2(lp, ld, n_lines, radius, opt_x, opt_y, direction_opt, result):
-    """Closest point to the optimisation velocity within all lines; first failing line index."""
+def _linear_program2(lp, ld, n_lines, radius, opt_x, opt_y, direction_opt):
+    """Closest point to the optimisation velocity within all lines.
+
+    Returns (index of the first failing line or n_lines, x, y), x, y the point before it failed.
+    """
     if direction_opt:
-        result[0] = opt_x * radius
-        result[1] = opt_y * radius
+        x, y = opt_x * radius, opt_y * radius
     elif opt_x * opt_x + opt_y * opt_y > radius * radius:
         norm = np.sqrt(opt_x * opt_x + opt_y * opt_y)
-        result[0] = opt_x / norm * radius
-        result[1] = opt_y / norm * radius
+        x, y = opt_x / norm * radius, opt_y / norm * radius
     else:
-        result[0] = opt_x
-        result[1] = opt_y
+        x, y = opt_x, opt_y
     for i in range(n_lines):
-        if _det(ld[i, 0], ld[i, 1], lp[i, 0] - result[0], lp[i, 1] - result[1]) > 0.0:
-            temp_x, temp_y = result[0], result[1]
-            if not _linear_program1(lp, ld, i, radius, opt_x, opt_y, direction_opt, result):
-                result[0], result[1] = temp_x, temp_y
-                return i
-    return n_lines
+        if _det(ld[i, 0], ld[i, 1], lp[i, 0] - x, lp[i, 1] - y) > 0.0:
+            feasible, new_x, new_y = _linear_program1(
+                lp, ld, i, radius, opt_x, opt_y, direction_opt
+            )
+            if not feasible:
+                return i, x, y
+            x, y = new_x, new_y
+    return n_lines, x, y
 
 
 @njit(cache=True, error_model="numpy")
-def _linear_program3(lp, ld, n_lines, begin_line, radius, result, proj_p, proj_d):
-    """RVO2's fallback: minimise the maximum violation of the lines from ``begin_line`` on."""
+def _linear_program3(lp, ld, n_lines, begin_line, radius, x, y, proj_p, proj_d):
+    """RVO2's fallback: minimise the maximum violation of the lines from ``begin_line`` on,
+    starting from (x, y). Returns the new (x, y)."""
     distance = 0.0
     for i in range(begin_line, n_lines):
         dix, diy = ld[i, 0], ld[i, 1]
-        if _det(dix, diy, lp[i, 0] - result[0], lp[i, 1] - result[1]) > distance:
+        if _det(dix, diy, lp[i, 0] - x, lp[i, 1] - y) > distance:
             n_proj = 0
             for j in range(i):
                 djx, djy = ld[j, 0], ld[j, 1]
@@ -108,10 +115,12 @@ def _linear_program3(lp, ld, n_lines, begin_line, radius, result, proj_p, proj_d
                 proj_d[n_proj, 0] = ex / norm
                 proj_d[n_proj, 1] = ey / norm
                 n_proj += 1
-            temp_x, temp_y = result[0], result[1]
-            if _linear_program2(proj_p, proj_d, n_proj, radius, -diy, dix, True, result) < n_proj:
-                result[0], result[1] = temp_x, temp_y
-            distance = _det(dix, diy, lp[i, 0] - result[0], lp[i, 1] - result[1])
+            # RVO2 keeps the previous point when this program fails
+            fail, new_x, new_y = _linear_program2(proj_p, proj_d, n_proj, radius, -diy, dix, True)
+            if fail == n_proj:
+                x, y = new_x, new_y
+            distance = _det(dix, diy, lp[i, 0] - x, lp[i, 1] - y)
+    return x, y
 
 
 @njit(cache=True, error_model="numpy")
@@ -141,12 +150,12 @@ def orca_scene(
     lp, ld, proj_p, proj_d = work[0], work[1], work[2], work[3]
     inv_th = 1.0 / time_horizon
     inv_dt = 1.0 / time_step
-    result = np.empty(2)
     for a in range(n_out):
         # Neighbours: insertion sort by squared distance, strict < keeps ties in index order.
+        # RVO2 skips the search when max_neighbors is 0 (the insertion needs one slot).
         range_sq = neighbor_dist * neighbor_dist
         count = 0
-        for b in range(m):
+        for b in range(m if max_neighbors > 0 else 0):
             if b == a:
                 continue
             rx, ry = pos[a, 0] - pos[b, 0], pos[a, 1] - pos[b, 1]
@@ -154,8 +163,8 @@ def orca_scene(
             if dist_sq < range_sq:
                 if count < max_neighbors:
                     count += 1
-                k = count - 1
-                while k != 0 and dist_sq < nbr_dist[k - 1]:
+                k = count - 1  # >= 0; "k > 0" lets the compiler drop negative-index handling
+                while k > 0 and dist_sq < nbr_dist[k - 1]:
                     nbr_dist[k] = nbr_dist[k - 1]
                     nbr_idx[k] = nbr_idx[k - 1]
                     k -= 1
@@ -206,13 +215,13 @@ def orca_scene(
             lp[n, 1] = vay + 0.5 * uy
             ld[n, 0] = dx
             ld[n, 1] = dy
-        line_fail = _linear_program2(
-            lp, ld, count, max_speeds[a], pref[a, 0], pref[a, 1], False, result
+        line_fail, x, y = _linear_program2(
+            lp, ld, count, max_speeds[a], pref[a, 0], pref[a, 1], False
         )
         if line_fail < count:
-            _linear_program3(lp, ld, count, line_fail, max_speeds[a], result, proj_p, proj_d)
-        out[a, 0] = result[0]
-        out[a, 1] = result[1]
+            x, y = _linear_program3(lp, ld, count, line_fail, max_speeds[a], x, y, proj_p, proj_d)
+        out[a, 0] = x
+        out[a, 1] = y
 
 
 _ARGUMENTS = ("positions", "velocities", "pref_velocities", "radii", "max_speeds")
