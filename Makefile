@@ -55,4 +55,4 @@ results: $(STAMP)
 	$(PY) -m icp_pipeline.analysis.stamp docs/results --runs $(RESULTS_RUNS)
 
 clean:
-	rm -rf $(VENV) build *.egg-info
+	rm -rf $(VENV) build *.egg-info icp_pipeline/__pycache__/numba-*
