@@ -58,6 +58,17 @@ def test_max_neighbors_limits_the_avoided_agents():
     assert not np.allclose(two[0], [1.0, 0.0])
 
 
+def test_no_neighbours_means_every_agent_takes_its_clipped_preferred_velocity(rng):
+    """max_neighbors=0 skips the neighbour search (RVO2's ``if (maxNeighbors_ > 0)``); it once
+    ran an out-of-bounds loop."""
+    pos, vel, pref, rad, vmax = random_scenes(rng, 8, 11)
+    none = orca_velocities(pos, vel, pref, rad, vmax, **{**PARAMS, "max_neighbors": 0})
+    blind = orca_velocities(pos, vel, pref, rad, vmax, **{**PARAMS, "neighbor_dist": 1e-9})
+    np.testing.assert_array_equal(none, blind)
+    speed = np.linalg.norm(pref, axis=-1, keepdims=True)
+    np.testing.assert_allclose(none, pref * np.minimum(1.0, vmax[..., None] / speed), atol=1e-12)
+
+
 @pytest.mark.parametrize(
     ("argument", "change"),
     [
