@@ -311,18 +311,21 @@ def _checked(name: str, value, shape: tuple) -> np.ndarray:
 
 
 @njit(cache=True)
-def _clear_of_others(point, i, robot_pos, robot_goal, human_pos, human_goal, min_sep):
-    """True when ``point`` clears the robot and every other human (positions and goals)."""
+def _clear_of_others(x, y, b, i, robot_pos, robot_goal, human_pos, human_goal, min_sep):
+    """True when the point (x, y) clears episode b's robot and every other human (positions and
+    goals)."""
     sq = min_sep * min_sep
-    for q in (robot_pos, robot_goal):
-        if (point[0] - q[0]) ** 2 + (point[1] - q[1]) ** 2 < sq:
-            return False
-    for j in range(human_pos.shape[0]):
+    if (x - robot_pos[b, 0]) ** 2 + (y - robot_pos[b, 1]) ** 2 < sq:
+        return False
+    if (x - robot_goal[b, 0]) ** 2 + (y - robot_goal[b, 1]) ** 2 < sq:
+        return False
+    for j in range(human_pos.shape[1]):
         if j == i:
             continue
-        for q in (human_pos[j], human_goal[j]):
-            if (point[0] - q[0]) ** 2 + (point[1] - q[1]) ** 2 < sq:
-                return False
+        if (x - human_pos[b, j, 0]) ** 2 + (y - human_pos[b, j, 1]) ** 2 < sq:
+            return False
+        if (x - human_goal[b, j, 0]) ** 2 + (y - human_goal[b, j, 1]) ** 2 < sq:
+            return False
     return True
 
 
@@ -355,10 +358,14 @@ class KernelParams(NamedTuple):
     sf_ki: float
 
 
+# the unused model's settings (built once: kernel_params runs on every step and rollout)
+_DEFAULT_ORCA, _DEFAULT_FORCE = OrcaHumans(), SocialForceHumans()
+
+
 def kernel_params(config: CrowdConfig) -> KernelParams:
     model = config.human_model
-    orca = model if isinstance(model, OrcaHumans) else OrcaHumans()
-    force = model if isinstance(model, SocialForceHumans) else SocialForceHumans()
+    orca = model if isinstance(model, OrcaHumans) else _DEFAULT_ORCA
+    force = model if isinstance(model, SocialForceHumans) else _DEFAULT_FORCE
     kind = 0 if isinstance(model, OrcaHumans) else 1 if isinstance(model, SocialForceHumans) else 2
     return KernelParams(
         model=kind,
@@ -385,116 +392,147 @@ def _kernel_state(state: CrowdState) -> KernelState:
     return KernelState(*(getattr(state, name).copy() for name in KernelState._fields))
 
 
+# The compiled step below works on whole batches, one helper call per step (not per episode),
+# reads and writes arrays element by element (no views) and gets its buffers from the caller:
+# every array that crosses a call or is sliced costs atomic reference-count updates, and every
+# allocation a call into numba's runtime.
+
+
 @njit(cache=True)
-def _human_velocities(s, b, p, pos, vel, pref, radii, vmax, new_vel, work, nbr_idx, nbr_dist):
-    """Episode b's humans' new velocities (N, 2) into new_vel[:N] by the built-in model p.model
-    (0 ORCA, 1 social force), from the pre-move state of everyone; the rest are scratch."""
-    n = s.human_pos.shape[1]
+def _scratch(bsz, n, p):
+    """Buffers of the compiled step, allocated once per ``step`` or ``rollout``: one scene of
+    M = N (+ 1 with a visible robot) agents (pos, vel, pref, out (M, 2); radii, vmax (M,)),
+    ORCA's work (4, M, 2), nbr_idx (M,) int64, nbr_dist (M,), and new_vel (B, N, 2) every
+    episode's new human velocities."""
     m = n + 1 if p.robot_visible else n
-    pos[:n] = s.human_pos[b]
-    vel[:n] = s.human_vel[b]
+    return (np.empty((m, 2)), np.empty((m, 2)), np.zeros((m, 2)), np.empty(m), np.zeros(m),
+            np.empty((m, 2)), np.empty((4, m, 2)), np.empty(m, dtype=np.int64), np.empty(m),
+            np.empty((bsz, n, 2)))  # fmt: skip
+
+
+@njit(cache=True, inline="always")
+def _human_velocities(s, p, scratch):
+    """Every episode's humans' new velocities into scratch's new_vel (B, N, 2) by the built-in
+    model p.model (0 ORCA, 1 social force), each from its episode's pre-move state."""
+    pos, vel, pref, radii, vmax, out, work, nbr_idx, nbr_dist, new_vel = scratch
+    robot_pos, robot_vel = s.robot_pos, s.robot_vel
+    human_pos, human_vel, human_goal, v_pref = s.human_pos, s.human_vel, s.human_goal, s.v_pref
+    bsz, n = human_pos.shape[0], human_pos.shape[1]
+    # the same radii for every episode (the robot's own ORCA output is not used)
+    for i in range(n):
+        radii[i] = p.orca_radius if p.model == 0 else p.body_human
     if p.robot_visible:
-        pos[n] = s.robot_pos[b]
-        vel[n] = s.robot_vel[b]
-    if p.model == 0:
-        for i in range(n):
-            gx, gy = s.human_goal[b, i, 0] - pos[i, 0], s.human_goal[b, i, 1] - pos[i, 1]
-            scale = 1.0 / max(np.sqrt(gx * gx + gy * gy), 1.0)
-            pref[i, 0], pref[i, 1] = gx * scale, gy * scale
-            radii[i] = p.orca_radius
-            vmax[i] = s.v_pref[b, i]
-        if p.robot_visible:
-            radii[n] = p.orca_radius  # the robot's own ORCA output is not used
-        k_nbrs = m - 1 if p.max_neighbors < 0 else p.max_neighbors
-        # the humans' velocities only (the robot's own ORCA output would not be used)
-        orca_scene(pos[:m], vel[:m], pref[:m], radii[:m], vmax[:m], p.dt, p.neighbor_dist,
-                   k_nbrs, p.time_horizon, new_vel[:m], work, nbr_idx, nbr_dist, n)  # fmt: skip
-    else:
-        radii[:n] = p.body_human
-        if p.robot_visible:
-            radii[n] = p.body_robot
-        social_force_scene(pos[:m], vel[:m], s.human_goal[b], s.v_pref[b], radii[:m], n,
-                           p.sf_a, p.sf_b, p.sf_ki, p.dt, new_vel)  # fmt: skip
-
-
-@njit(cache=True)
-def _move(s, b, p, robot_cmd, new_vel, tmp):
-    """Move episode b's robot by robot_cmd[b] and its humans by new_vel (N, 2), then apply the
-    goal dynamics, in place."""
-    n = s.human_pos.shape[1]
-    for d in range(2):
-        s.robot_vel[b, d] = robot_cmd[b, d]
-        s.robot_pos[b, d] += robot_cmd[b, d] * p.dt
-    for i in range(n):
-        for d in range(2):
-            s.human_vel[b, i, d] = new_vel[i, d]
-            s.human_pos[b, i, d] += new_vel[i, d] * p.dt
-    if not (p.goal_shifts or p.end_goal_changes):
-        return
-    for i in range(n):
-        gx = s.human_goal[b, i, 0] - s.human_pos[b, i, 0]
-        gy = s.human_goal[b, i, 1] - s.human_pos[b, i, 1]
-        remaining = np.sqrt(gx * gx + gy * gy)
-        if p.goal_shifts:
-            for k in range(s.shift_threshold.shape[2]):
-                if s.shift_pending[b, i, k]:
-                    if remaining < s.shift_threshold[b, i, k]:
-                        s.shift_pending[b, i, k] = False
-                        accepted = False
-                        for c in range(s.shift_candidates.shape[3]):
-                            tmp[0] = s.human_goal[b, i, 0] + s.shift_candidates[b, i, k, c, 0]
-                            tmp[1] = s.human_goal[b, i, 1] + s.shift_candidates[b, i, k, c, 1]
-                            if _clear_of_others(tmp, i, s.robot_pos[b], s.robot_goal[b],
-                                                s.human_pos[b], s.human_goal[b],
-                                                p.min_separation):  # fmt: skip
-                                s.human_goal[b, i, 0], s.human_goal[b, i, 1] = tmp[0], tmp[1]
-                                accepted = True
-                                break
-                        if not accepted:
-                            s.skipped_goal_events[b] += 1
-                    break  # thresholds are taken in order, one at a time
-        if p.end_goal_changes and remaining < p.goal_tolerance:
-            e = s.goal_changes[b, i]
-            if e >= s.goal_candidates.shape[2]:
-                continue  # pool used up: the human stays at its goal
-            s.goal_changes[b, i] = e + 1
-            accepted = False
-            for c in range(s.goal_candidates.shape[3]):
-                tmp[0], tmp[1] = s.goal_candidates[b, i, e, c, 0], s.goal_candidates[b, i, e, c, 1]
-                if _clear_of_others(tmp, i, s.robot_pos[b], s.robot_goal[b], s.human_pos[b],
-                                    s.human_goal[b], p.min_separation):  # fmt: skip
-                    s.human_goal[b, i, 0], s.human_goal[b, i, 1] = tmp[0], tmp[1]
-                    s.human_id[b, i] = s.next_id[b]
-                    s.next_id[b] += 1
-                    accepted = True
-                    break
-            if not accepted:
-                s.skipped_goal_events[b] += 1
-
-
-@njit(cache=True)
-def _advance(s, robot_cmd, given_vel, p):
-    """One step of every episode, in place. s: KernelState; robot_cmd (B, 2); given_vel
-    (B, N, 2) the humans' new velocities when p.model == 2 (a Python model), else unused."""
-    bsz, n = s.human_pos.shape[0], s.human_pos.shape[1]
-    m = n + 1
-    pos = np.empty((m, 2))
-    vel = np.empty((m, 2))
-    pref = np.zeros((m, 2))
-    radii = np.empty(m)
-    vmax = np.zeros(m)
-    new_vel = np.empty((m, 2))
-    work = np.empty((4, m, 2))
-    nbr_idx = np.empty(m, dtype=np.int64)
-    nbr_dist = np.empty(m)
-    tmp = np.empty(2)
+        radii[n] = p.orca_radius if p.model == 0 else p.body_robot
+    k_nbrs = pos.shape[0] - 1 if p.max_neighbors < 0 else p.max_neighbors
     for b in range(bsz):
-        if p.model == 2:
-            new_vel[:n] = given_vel[b]
+        for i in range(n):
+            for d in range(2):
+                pos[i, d] = human_pos[b, i, d]
+                vel[i, d] = human_vel[b, i, d]
+        if p.robot_visible:
+            for d in range(2):
+                pos[n, d] = robot_pos[b, d]
+                vel[n, d] = robot_vel[b, d]
+        if p.model == 0:
+            for i in range(n):
+                gx, gy = human_goal[b, i, 0] - pos[i, 0], human_goal[b, i, 1] - pos[i, 1]
+                scale = 1.0 / max(np.sqrt(gx * gx + gy * gy), 1.0)
+                pref[i, 0], pref[i, 1] = gx * scale, gy * scale
+                vmax[i] = v_pref[b, i]
+            # the humans' velocities only (the robot's own ORCA output would not be used)
+            orca_scene(pos, vel, pref, radii, vmax, p.dt, p.neighbor_dist, k_nbrs,
+                       p.time_horizon, out, work, nbr_idx, nbr_dist, n)  # fmt: skip
         else:
-            _human_velocities(s, b, p, pos, vel, pref, radii, vmax, new_vel, work, nbr_idx,
-                              nbr_dist)  # fmt: skip
-        _move(s, b, p, robot_cmd, new_vel, tmp)
+            social_force_scene(pos, vel, human_goal[b], v_pref[b], radii, n, p.sf_a, p.sf_b,
+                               p.sf_ki, p.dt, out)  # fmt: skip
+        for i in range(n):
+            for d in range(2):
+                new_vel[b, i, d] = out[i, d]
+
+
+@njit(cache=True, inline="always")
+def _move(s, robot_cmd, new_vel, dt):
+    """Move every episode's robot by robot_cmd (B, 2) and its humans by new_vel (B, N, 2)."""
+    robot_pos, robot_vel, human_pos, human_vel = s.robot_pos, s.robot_vel, s.human_pos, s.human_vel
+    for b in range(human_pos.shape[0]):
+        for d in range(2):
+            robot_vel[b, d] = robot_cmd[b, d]
+            robot_pos[b, d] += robot_cmd[b, d] * dt
+        for i in range(human_pos.shape[1]):
+            for d in range(2):
+                human_vel[b, i, d] = new_vel[b, i, d]
+                human_pos[b, i, d] += new_vel[b, i, d] * dt
+
+
+@njit(cache=True)
+def _goal_events(s, p):
+    """Goal shifts and end-goal changes of every episode after its move, in place."""
+    robot_pos, robot_goal = s.robot_pos, s.robot_goal
+    human_pos, human_goal = s.human_pos, s.human_goal
+    threshold, pending, shift_candidates = s.shift_threshold, s.shift_pending, s.shift_candidates
+    goal_candidates, goal_changes = s.goal_candidates, s.goal_changes
+    human_id, next_id, skipped = s.human_id, s.next_id, s.skipped_goal_events
+    sep = p.min_separation
+    for b in range(human_pos.shape[0]):
+        for i in range(human_pos.shape[1]):
+            gx = human_goal[b, i, 0] - human_pos[b, i, 0]
+            gy = human_goal[b, i, 1] - human_pos[b, i, 1]
+            remaining = np.sqrt(gx * gx + gy * gy)
+            if p.goal_shifts:
+                for k in range(threshold.shape[2]):
+                    if pending[b, i, k]:
+                        if remaining < threshold[b, i, k]:
+                            pending[b, i, k] = False
+                            accepted = False
+                            for c in range(shift_candidates.shape[3]):
+                                x = human_goal[b, i, 0] + shift_candidates[b, i, k, c, 0]
+                                y = human_goal[b, i, 1] + shift_candidates[b, i, k, c, 1]
+                                if _clear_of_others(x, y, b, i, robot_pos, robot_goal, human_pos,
+                                                    human_goal, sep):  # fmt: skip
+                                    human_goal[b, i, 0], human_goal[b, i, 1] = x, y
+                                    accepted = True
+                                    break
+                            if not accepted:
+                                skipped[b] += 1
+                        break  # thresholds are taken in order, one at a time
+            if p.end_goal_changes and remaining < p.goal_tolerance:
+                e = goal_changes[b, i]
+                if e >= goal_candidates.shape[2]:
+                    continue  # pool used up: the human stays at its goal
+                goal_changes[b, i] = e + 1
+                accepted = False
+                for c in range(goal_candidates.shape[3]):
+                    x, y = goal_candidates[b, i, e, c, 0], goal_candidates[b, i, e, c, 1]
+                    if _clear_of_others(x, y, b, i, robot_pos, robot_goal, human_pos, human_goal,
+                                        sep):  # fmt: skip
+                        human_goal[b, i, 0], human_goal[b, i, 1] = x, y
+                        human_id[b, i] = next_id[b]
+                        next_id[b] += 1
+                        accepted = True
+                        break
+                if not accepted:
+                    skipped[b] += 1
+
+
+@njit(cache=True, inline="always")
+def _advance(s, robot_cmd, given_vel, p, scratch):
+    """One step of every episode, in place: the humans' new velocities from the pre-move state,
+    the move, then the goal dynamics. s: KernelState; robot_cmd (B, 2); given_vel (B, N, 2) the
+    humans' new velocities when p.model == 2 (a Python model), else unused; scratch: _scratch."""
+    if p.model == 2:
+        new_vel = given_vel
+    else:
+        _human_velocities(s, p, scratch)
+        new_vel = scratch[9]  # _scratch's new_vel
+    _move(s, robot_cmd, new_vel, p.dt)
+    if p.goal_shifts or p.end_goal_changes:
+        _goal_events(s, p)
+
+
+@njit(cache=True)
+def _step(s, robot_cmd, given_vel, p):
+    """``_advance`` with its own buffers (one step)."""
+    _advance(s, robot_cmd, given_vel, p, _scratch(s.human_pos.shape[0], s.human_pos.shape[1], p))
 
 
 def _as_state(arrays: KernelState, step_index: int) -> CrowdState:
@@ -527,7 +565,7 @@ def step(state: CrowdState, robot_velocity, config: CrowdConfig) -> CrowdState:
         raise ValueError("robot_velocity: all values must be finite")
     arrays = _kernel_state(state)
     given = _NO_VELOCITIES if config.compiled else _python_velocities(config, arrays, state.step)
-    _advance(arrays, cmd, given, kernel_params(config))
+    _step(arrays, cmd, given, kernel_params(config))
     return _as_state(arrays, state.step + 1)
 
 
@@ -568,29 +606,34 @@ def termination(state: CrowdState, config: CrowdConfig) -> Termination:
     return Termination(timeout=timeout, collision=collision, reached=reached)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rollout_step(t, robot_path, s, given_vel, out_robot, out_humans, out_ids, n_frames, active,
-                  p):  # fmt: skip
+                  p, cmd, scratch):  # fmt: skip
     """Path step t -> t+1 of a rollout: episodes whose robot is within goal_tolerance of its goal
     stop (their n_frames fixed); the others advance and record frame t+1. Returns False when
-    every episode has stopped (nothing moved)."""
-    bsz = s.robot_pos.shape[0]
+    every episode has stopped (nothing moved). cmd (B, 2) and scratch (``_scratch``) are
+    buffers."""
+    robot_pos, robot_goal, human_pos, human_id = s.robot_pos, s.robot_goal, s.human_pos, s.human_id
+    bsz, n = human_pos.shape[0], human_pos.shape[1]
     tol2 = p.goal_tolerance * p.goal_tolerance
     for b in range(bsz):
-        gx, gy = s.robot_pos[b, 0] - s.robot_goal[b, 0], s.robot_pos[b, 1] - s.robot_goal[b, 1]
+        gx, gy = robot_pos[b, 0] - robot_goal[b, 0], robot_pos[b, 1] - robot_goal[b, 1]
         if gx * gx + gy * gy < tol2:
             active[b] = False
     if not active.any():
         return False
-    cmd = np.empty((bsz, 2))
-    for d in range(2):
-        cmd[:, d] = (robot_path[t + 1, d] - robot_path[t, d]) / p.dt
-    _advance(s, cmd, given_vel, p)
+    for b in range(bsz):
+        for d in range(2):
+            cmd[b, d] = (robot_path[t + 1, d] - robot_path[t, d]) / p.dt
+    _advance(s, cmd, given_vel, p, scratch)
     for b in range(bsz):
         if active[b]:
-            out_robot[b, t + 1] = s.robot_pos[b]
-            out_humans[b, t + 1] = s.human_pos[b]
-            out_ids[b, t + 1] = s.human_id[b]
+            for d in range(2):
+                out_robot[b, t + 1, d] = robot_pos[b, d]
+            for i in range(n):
+                for d in range(2):
+                    out_humans[b, t + 1, i, d] = human_pos[b, i, d]
+                out_ids[b, t + 1, i] = human_id[b, i]
             n_frames[b] = t + 2
     return True
 
@@ -598,9 +641,11 @@ def _rollout_step(t, robot_path, s, given_vel, out_robot, out_humans, out_ids, n
 @njit(cache=True)
 def _rollout(robot_path, s, out_robot, out_humans, out_ids, n_frames, active, p):
     """Every step of a rollout with a built-in human model, in one compiled loop."""
+    cmd = np.empty((s.robot_pos.shape[0], 2))
+    scratch = _scratch(s.human_pos.shape[0], s.human_pos.shape[1], p)
     for t in range(robot_path.shape[0] - 1):
         if not _rollout_step(t, robot_path, s, _NO_VELOCITIES, out_robot, out_humans, out_ids,
-                             n_frames, active, p):  # fmt: skip
+                             n_frames, active, p, cmd, scratch):  # fmt: skip
             break
 
 
@@ -643,8 +688,9 @@ def rollout(state: CrowdState, robot_path, config: CrowdConfig) -> Rollout:
     if config.compiled:
         _rollout(path, arrays, *outputs, params)
     else:
+        buffers = (np.empty((bsz, 2)), _scratch(bsz, n, params))
         for t in range(t1 - 1):
             given = _python_velocities(config, arrays, state.step + t)
-            if not _rollout_step(t, path, arrays, given, *outputs, params):
+            if not _rollout_step(t, path, arrays, given, *outputs, params, *buffers):
                 break
     return Rollout(out_robot, out_humans, out_ids, n_frames, arrays.skipped_goal_events)
