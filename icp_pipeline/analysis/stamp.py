@@ -18,20 +18,23 @@ from pathlib import Path
 
 import pandas as pd
 
+from icp_pipeline.record.manifest import CODE_PATHS
+
 STAMP_PREFIX = "<!-- stamp: "
 HAND_WRITTEN = ("README.md", "PROVENANCE.md")
 
 
 def commit(repo: Path) -> str:
-    """Short commit of ``repo``, with " (dirty)" when tracked files differ from it."""
+    """Short commit of ``repo``, with " (dirty)" when tracked files of the code (``CODE_PATHS``:
+    what results depend on, not the results being written) differ from it."""
     try:
         head = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"], cwd=repo, capture_output=True, text=True,
             check=True,
         ).stdout.strip()  # fmt: skip
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=repo,
-            capture_output=True, text=True, check=True,
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS],
+            cwd=repo, capture_output=True, text=True, check=True,
         ).stdout.strip()  # fmt: skip
     except (OSError, subprocess.CalledProcessError):
         return "unknown"

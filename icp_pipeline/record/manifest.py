@@ -110,19 +110,25 @@ def _git(root: Path, *args: str) -> str | None:
     return out.stdout.decode(errors="replace")
 
 
-def _git_state() -> dict[str, object]:
+# What a run's results can depend on in the checkout: the package, its configs and its
+# requirements. Documentation (docs/results is rewritten by `make results` while it runs),
+# notebooks and tests are not counted as uncommitted changes of the code.
+CODE_PATHS = ("icp_pipeline", "conf", "pyproject.toml")
+
+
+def _git_state(root: Path | None = None) -> dict[str, object]:
     """Commit, dirty flag and a hash of the uncommitted changes of the source checkout the
-    package runs from (all None when it is not one, e.g. an installed wheel). Dirty: a tracked
-    file changed, or an untracked file in icp_pipeline/ or conf/."""
-    root = Path(__file__).resolve().parents[2]
+    package runs from (``root``, default this package's checkout; all None when it is not one,
+    e.g. an installed wheel). Dirty: a tracked file under ``CODE_PATHS`` changed, or an untracked
+    one appeared there."""
+    root = Path(__file__).resolve().parents[2] if root is None else Path(root).resolve()
     none = {"commit": None, "dirty": None, "changes_sha256": None}
     top = _git(root, "rev-parse", "--show-toplevel")
     if top is None or Path(top.strip()).resolve() != root:
         return none
     commit = _git(root, "rev-parse", "HEAD")
-    diff = _git(root, "diff", "HEAD", "--binary")
-    untracked = _git(root, "ls-files", "--others", "--exclude-standard", "--", "icp_pipeline",
-                     "conf")  # fmt: skip
+    diff = _git(root, "diff", "HEAD", "--binary", "--", *CODE_PATHS)
+    untracked = _git(root, "ls-files", "--others", "--exclude-standard", "--", *CODE_PATHS)
     if commit is None or diff is None or untracked is None:
         return none
     digest = hashlib.sha256(diff.encode())

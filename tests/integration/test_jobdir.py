@@ -464,3 +464,31 @@ def test_merging_in_arrow_equals_concatenating_the_frames(tmp_path):
     want = pd.concat([t.to_pandas() for t in mixed], ignore_index=True)
     pd.testing.assert_frame_equal(concat_tables(mixed), want, check_exact=True)
     assert concat_tables([]).empty
+
+
+def test_only_code_and_configs_make_a_checkout_dirty(tmp_path):
+    """The recorded dirty flag and stamps count changes to icp_pipeline/, conf/ and
+    pyproject.toml only: `make results` rewrites docs/results while its runs are computed."""
+    from icp_pipeline.analysis.stamp import commit
+    from icp_pipeline.record.manifest import _git_state
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    for name in ("icp_pipeline/a.py", "conf/b.yaml", "docs/results/c.md", "pyproject.toml"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text("x\n")
+    git("init", "-q")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    clean = _git_state(tmp_path)
+    assert clean["dirty"] is False and not commit(tmp_path).endswith("(dirty)")
+    (tmp_path / "docs/results/c.md").write_text("regenerated\n")
+    (tmp_path / "docs/new.md").write_text("new\n")
+    assert _git_state(tmp_path)["dirty"] is False and not commit(tmp_path).endswith("(dirty)")
+    (tmp_path / "conf/b.yaml").write_text("changed\n")
+    assert _git_state(tmp_path)["dirty"] is True and commit(tmp_path).endswith("(dirty)")
+    git("checkout", "--", "conf")
+    (tmp_path / "icp_pipeline/new.py").write_text("untracked code\n")
+    state = _git_state(tmp_path)
+    assert state["dirty"] is True and state["changes_sha256"] != clean["changes_sha256"]
