@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -19,9 +20,14 @@ PACKAGE = Path(__file__).resolve().parent
 PREFIX = "numba-"
 
 
+_IMPORTS_NUMBA = re.compile(r"^(from numba\b|import numba\b)", re.MULTILINE)
+
+
 def kernel_sources(package: Path = PACKAGE) -> list[Path]:
-    """The package's modules that use numba, sorted."""
-    return sorted(p for p in package.rglob("*.py") if "numba" in p.read_text(encoding="utf-8"))
+    """The package's modules that import numba, sorted."""
+    return sorted(
+        p for p in package.rglob("*.py") if _IMPORTS_NUMBA.search(p.read_text(encoding="utf-8"))
+    )
 
 
 def sources_digest(package: Path = PACKAGE) -> str:
