@@ -398,16 +398,31 @@ def _kernel_state(state: CrowdState) -> KernelState:
 # allocation a call into numba's runtime.
 
 
+class Scratch(NamedTuple):
+    """Buffers of the compiled step (``_scratch``): one scene of M = N (+ 1 with a visible
+    robot) agents — pos, vel, pref, out (M, 2), radii, vmax (M,), ORCA's work (4, M, 2),
+    nbr_idx (M,) int64, nbr_dist (M,) — and new_vel (B, N, 2), every episode's new human
+    velocities."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    pref: np.ndarray
+    radii: np.ndarray
+    vmax: np.ndarray
+    out: np.ndarray
+    work: np.ndarray
+    nbr_idx: np.ndarray
+    nbr_dist: np.ndarray
+    new_vel: np.ndarray
+
+
 @njit(cache=True)
 def _scratch(bsz, n, p):
-    """Buffers of the compiled step, allocated once per ``step`` or ``rollout``: one scene of
-    M = N (+ 1 with a visible robot) agents (pos, vel, pref, out (M, 2); radii, vmax (M,)),
-    ORCA's work (4, M, 2), nbr_idx (M,) int64, nbr_dist (M,), and new_vel (B, N, 2) every
-    episode's new human velocities."""
+    """``Scratch`` for B episodes of N humans, allocated once per ``step`` or ``rollout``."""
     m = n + 1 if p.robot_visible else n
-    return (np.empty((m, 2)), np.empty((m, 2)), np.zeros((m, 2)), np.empty(m), np.zeros(m),
-            np.empty((m, 2)), np.empty((4, m, 2)), np.empty(m, dtype=np.int64), np.empty(m),
-            np.empty((bsz, n, 2)))  # fmt: skip
+    return Scratch(np.empty((m, 2)), np.empty((m, 2)), np.zeros((m, 2)), np.empty(m),
+                   np.zeros(m), np.empty((m, 2)), np.empty((4, m, 2)),
+                   np.empty(m, dtype=np.int64), np.empty(m), np.empty((bsz, n, 2)))  # fmt: skip
 
 
 @njit(cache=True, inline="always")
@@ -518,12 +533,12 @@ def _goal_events(s, p):
 def _advance(s, robot_cmd, given_vel, p, scratch):
     """One step of every episode, in place: the humans' new velocities from the pre-move state,
     the move, then the goal dynamics. s: KernelState; robot_cmd (B, 2); given_vel (B, N, 2) the
-    humans' new velocities when p.model == 2 (a Python model), else unused; scratch: _scratch."""
+    humans' new velocities when p.model == 2 (a Python model), else unused; scratch: ``Scratch``."""
     if p.model == 2:
         new_vel = given_vel
     else:
         _human_velocities(s, p, scratch)
-        new_vel = scratch[9]  # _scratch's new_vel
+        new_vel = scratch.new_vel
     _move(s, robot_cmd, new_vel, p.dt)
     if p.goal_shifts or p.end_goal_changes:
         _goal_events(s, p)
@@ -611,7 +626,7 @@ def _rollout_step(t, robot_path, s, given_vel, out_robot, out_humans, out_ids, n
                   p, cmd, scratch):  # fmt: skip
     """Path step t -> t+1 of a rollout: episodes whose robot is within goal_tolerance of its goal
     stop (their n_frames fixed); the others advance and record frame t+1. Returns False when
-    every episode has stopped (nothing moved). cmd (B, 2) and scratch (``_scratch``) are
+    every episode has stopped (nothing moved). cmd (B, 2) and scratch (``Scratch``) are
     buffers."""
     robot_pos, robot_goal, human_pos, human_id = s.robot_pos, s.robot_goal, s.human_pos, s.human_id
     bsz, n = human_pos.shape[0], human_pos.shape[1]
