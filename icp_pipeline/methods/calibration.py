@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from icp_pipeline.conformal.quantile import UNDERSIZED_RULES, radii_per_step
 from icp_pipeline.predict.base import Predictor
-from icp_pipeline.predict.history import Windows, anchored_windows, windows
+from icp_pipeline.predict.history import Windows, anchored_windows, distinct_windows, windows
 from icp_pipeline.sim.config import Bodies, CrowdConfig, EpisodeLimits, GoalDynamics, OrcaHumans
 from icp_pipeline.sim.crowd import CrowdState, initial_state, rollout
 
@@ -172,6 +173,43 @@ def calibration_windows(
     return Windows(*(np.concatenate(arrays) for arrays in zip(*parts, strict=True)))
 
 
+def predict_distinct(predictor: Predictor, history: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``predictor.predict(history, valid)`` (W, N, T_pred, 2), each distinct window predicted
+    once (``distinct_windows``): a predictor predicts every scene of a batch on its own, so a
+    repeated window gets the prediction it would get in the full batch."""
+    first, inverse = distinct_windows(history, valid)
+    if len(first) == len(history):
+        return predictor.predict(history, valid)
+    return predictor.predict(history[first], valid[first])[inverse]
+
+
+def scores_per_step(
+    predicted: np.ndarray, target: np.ndarray, target_valid: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """The valid scores |predicted - target| per τ: T_pred arrays (n_τ,) in (window, human)
+    order. predicted, target (W, N, T_pred, 2), target_valid (W, N, T_pred) bool."""
+    n_windows, n_humans, t_pred = target_valid.shape
+    scores = np.empty((t_pred, n_windows * n_humans))
+    counts = np.zeros(t_pred, dtype=np.int64)
+    _scores_kernel(predicted, target, target_valid, scores, counts)
+    return tuple(scores[j, : counts[j]] for j in range(t_pred))
+
+
+@njit(cache=True)
+def _scores_kernel(predicted, target, target_valid, scores, counts):
+    """Append each valid entry's score to its τ's row of scores (T_pred, W·N), counting them in
+    counts (T_pred,); |error| as np.linalg.norm computes it (x² + y², then the root)."""
+    n_windows, n_humans, t_pred = target_valid.shape
+    for w in range(n_windows):
+        for i in range(n_humans):
+            for j in range(t_pred):
+                if target_valid[w, i, j]:
+                    ex = predicted[w, i, j, 0] - target[w, i, j, 0]
+                    ey = predicted[w, i, j, 1] - target[w, i, j, 1]
+                    scores[j, counts[j]] = np.sqrt(ex * ex + ey * ey)
+                    counts[j] += 1
+
+
 def calibrate(
     real: CrowdState,
     plan_positions: np.ndarray,
@@ -224,14 +262,10 @@ def calibrate(
     if history.shape[0] == 0 or not target_valid.any(axis=(0, 1)).all():
         return CalibrationResult(None, np.zeros(t_pred, dtype=np.int64), 0, skipped, timings)
     tic = time.perf_counter()
-    predicted = predictor.predict(history, valid)
+    predicted = predict_distinct(predictor, history, valid)
     timings["predict_calibration"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    error = predicted - target
-    # |error| as np.linalg.norm computes it (x² + y², then the root), without its overhead
-    scores = np.sqrt(error[..., 0] * error[..., 0] + error[..., 1] * error[..., 1])
-    scores, mask = scores.reshape(-1, t_pred), target_valid.reshape(-1, t_pred)  # (W·N, T_pred)
-    per_tau = tuple(scores[mask[:, j], j] for j in range(t_pred))
+    per_tau = scores_per_step(predicted, target, target_valid)
     result = radii_per_step(per_tau, None, alpha, undersized)
     timings["quantile"] = time.perf_counter() - tic
     return CalibrationResult(result.radii, result.n, result.n_undersized, skipped, timings, per_tau)

@@ -79,6 +79,7 @@ class Icp(MpcMethod):
                 self.dt,
                 self.v_pref_range,
             )
+        history = real_history(observation) if self.windows != "simulated" else None
         for _ in range(self.ni):
             result = calibrate(
                 observation.state,
@@ -94,7 +95,7 @@ class Icp(MpcMethod):
                 v_pref=v_pref,
                 robot_in_predictor=self.robot_in_predictor,
                 windows_mode=self.windows,
-                real_history=real_history(observation),
+                real_history=history,
             )
             record_calibration(decision, result)
             if result.radii is None:

@@ -17,6 +17,7 @@ Shapes: ``B`` episodes, ``T`` frames, ``N`` humans, ``W`` windows, ``T_obs`` = `
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -294,3 +295,75 @@ def _gather_windows(robot, humans, ids, episode_index, tt, history, valid, targe
                 target[w, i, k, 0] = humans[e, f, i, 0]
                 target[w, i, k, 1] = humans[e, f, i, 1]
                 target_valid[w, i, k] = changes[t_obs + k] == ref
+
+
+def distinct_windows(history: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct predictor inputs among W windows, so that each is predicted once.
+
+    history (W, A, T_obs, 2) float64, valid (W, A, T_obs) bool. Two windows are the same when
+    both arrays agree bit for bit. Returns first (U,) int64: the first window of each distinct
+    input, in order; inverse (W,) int64: for every window, its input's position in ``first``
+    (history[first][inverse] equals history). ICP's calibration copies differ only by goal
+    shifts, so windows that no shift has reached yet repeat across copies (~1 in 6 of them).
+    """
+    n_windows = len(history)
+    row, row_flags = math.prod(history.shape[1:]), math.prod(valid.shape[1:])
+    words = np.ascontiguousarray(history).view(np.uint64).reshape(n_windows, row)
+    flags = np.ascontiguousarray(valid).view(np.uint8).reshape(n_windows, row_flags)
+    first = np.empty(n_windows, dtype=np.int64)
+    inverse = np.empty(n_windows, dtype=np.int64)
+    count = _distinct_rows(words, flags, _row_hashes(words, flags), first, inverse)
+    return first[:count], inverse
+
+
+@njit(cache=True)
+def _row_hashes(words, flags):
+    """FNV-1a hash (W,) uint64 of each row of words (W, K) uint64 and flags (W, M) uint8."""
+    hashes = np.empty(words.shape[0], dtype=np.uint64)
+    for w in range(words.shape[0]):
+        h = np.uint64(14695981039346656037)
+        for k in range(words.shape[1]):
+            h = (h ^ words[w, k]) * np.uint64(1099511628211)
+        for k in range(flags.shape[1]):
+            h = (h ^ np.uint64(flags[w, k])) * np.uint64(1099511628211)
+        hashes[w] = h
+    return hashes
+
+
+@njit(cache=True)
+def _distinct_rows(words, flags, hashes, first, inverse):
+    """Fill first[:U] and inverse (see ``distinct_windows``) for rows of words (W, K) uint64 and
+    flags (W, M) uint8 with hashes (W,); returns U. Rows are compared in full only when their
+    hashes agree."""
+    n_rows = words.shape[0]
+    order = np.argsort(hashes, kind="mergesort")  # equal hashes in row order
+    rep = np.empty(n_rows, dtype=np.int64)  # the first row equal to each row
+    start = 0
+    while start < n_rows:
+        stop = start + 1
+        while stop < n_rows and hashes[order[stop]] == hashes[order[start]]:
+            stop += 1
+        for a in range(start, stop):
+            w = order[a]
+            rep[w] = w
+            for b in range(start, a):  # earlier rows of the same hash
+                other = order[b]
+                if rep[other] == other and _same_row(words, flags, w, other):
+                    rep[w] = other
+                    break
+        start = stop
+    count = 0
+    for w in range(n_rows):
+        if rep[w] == w:
+            first[count] = w
+            inverse[w] = count
+            count += 1
+        else:
+            inverse[w] = inverse[rep[w]]
+    return count
+
+
+@njit(cache=True, inline="always")
+def _same_row(words, flags, a, b):
+    """Whether rows a and b of words and of flags are equal."""
+    return np.array_equal(words[a], words[b]) and np.array_equal(flags[a], flags[b])

@@ -78,6 +78,31 @@ def test_batched_calibration_equals_episodes_one_by_one(planner):
     np.testing.assert_array_equal(batched.radii, one_by_one.radii)
     np.testing.assert_array_equal(batched.n, one_by_one.n)
     assert batched.n[0] == 5 * 14 * 8  # 5 episodes x 14 windows x 8 humans, all valid
+    pooled, mask = np.concatenate(scores).reshape(-1, 5), np.concatenate(valid).reshape(-1, 5)
+    for tau in range(5):  # the scores themselves, in (window, human) order
+        np.testing.assert_array_equal(batched.scores[tau], pooled[mask[:, tau], tau])
+
+
+def test_repeated_windows_get_the_prediction_of_the_full_batch():
+    """Calibration copies repeat windows no goal shift has reached; predicting each distinct
+    window once gives the transformer's predictions of the whole batch."""
+    from icp_pipeline.methods.calibration import predict_distinct
+    from icp_pipeline.predict.history import distinct_windows
+    from icp_pipeline.predict.transformer import TransformerPredictor
+
+    simulator = CalibrationSimulator()
+    config = simulator.crowd(robot_visible=True)
+    scenario = circle_crossing(8, case_rng(4, 0))
+    real = from_scenarios([scenario], CROWD)
+    for _ in range(6):
+        real = step(real, [[0.5, 0.5]], CROWD)
+    path = np.linspace(real.robot_pos[0], scenario.robot_goal, 50)
+    sim = rollout(calibration_state(real, 8, config, np.random.default_rng(3)), path, config)
+    w = windows(sim.robot, sim.humans, sim.human_id, sim.n_frames, stride=3)
+    assert len(distinct_windows(w.history, w.valid)[0]) < len(w.history)  # repeats exist
+    predictor = TransformerPredictor.from_checkpoint()
+    full = predictor.predict(w.history, w.valid)
+    np.testing.assert_allclose(predict_distinct(predictor, w.history, w.valid), full, atol=1e-9)
 
 
 def test_calibration_horizon_simulates_the_first_plan_steps_only():
@@ -264,8 +289,19 @@ class Recording:
         return self.inner.predict(history, valid)
 
 
+@pytest.fixture
+def every_window_predicted(monkeypatch):
+    """The calibration hands every window to the predictor, repeated ones included (these tests
+    look at the windows through the predictor's input)."""
+
+    def all_distinct(history, valid):
+        return np.arange(len(history)), np.arange(len(history))
+
+    monkeypatch.setattr("icp_pipeline.methods.calibration.distinct_windows", all_distinct)
+
+
 @pytest.mark.parametrize("mode", ["anchored", "both", "matched"])
-def test_anchored_window_zero_is_the_real_prediction_input(planner, mode):
+def test_anchored_window_zero_is_the_real_prediction_input(planner, mode, every_window_predicted):
     """Window 0 of every calibration copy holds exactly the history and mask the real prediction
     at that frame got, at t = 0 (one valid frame) and t = 2 (three), also for "both" and
     "matched"; frame 0 gets radii, so CR counts it."""

@@ -324,6 +324,37 @@ def test_compiled_windows_equal_the_numpy_reference():
             np.testing.assert_array_equal(x, y, err_msg=field)
 
 
+@pytest.mark.parametrize("hashes", ["fnv", "all colliding"])
+def test_distinct_windows_groups_bitwise_equal_inputs(hashes):
+    """Windows equal in history and validity share one entry; a flipped flag, a -0.0 for 0.0 or
+    a last-bit change makes a window distinct; first keeps the order of first appearance. With
+    every hash equal, the full comparison alone must tell the windows apart."""
+    from icp_pipeline.predict import history as module
+
+    rng = np.random.default_rng(1)
+    history = rng.normal(size=(12, 4, T_OBS, 2))
+    valid = rng.random((12, 4, T_OBS)) > 0.2
+    history[0, 1, 2, 0] = 0.0
+    for copy, source in ((3, 1), (7, 1), (9, 2), (10, 0), (11, 0), (5, 0)):
+        history[copy], valid[copy] = history[source], valid[source]
+    valid[10, 2, 1] = not valid[10, 2, 1]  # a flag: distinct
+    history[11, 1, 2, 0] = -0.0  # equal as numbers, not as bits: distinct
+    history[5, 3, 4, 1] = np.nextafter(history[5, 3, 4, 1], np.inf)  # the last bit: distinct
+    if hashes == "fnv":
+        first, inverse = module.distinct_windows(history, valid)
+    else:
+        words, flags = history.view(np.uint64).reshape(12, -1), valid.view(np.uint8).reshape(12, -1)
+        first, inverse = np.empty(12, dtype=np.int64), np.empty(12, dtype=np.int64)
+        count = module._distinct_rows(words, flags, np.zeros(12, np.uint64), first, inverse)
+        first = first[:count]
+    np.testing.assert_array_equal(first, [0, 1, 2, 4, 5, 6, 8, 10, 11])
+    np.testing.assert_array_equal(inverse, [0, 1, 2, 1, 3, 4, 5, 1, 6, 2, 7, 8])
+    np.testing.assert_array_equal(history[first][inverse], history)
+    np.testing.assert_array_equal(valid[first][inverse], valid)
+    none, _ = module.distinct_windows(history[:0], valid[:0])
+    assert none.shape == (0,)
+
+
 def _numpy_complex_products_are_fused() -> bool:
     """Whether numpy's complex multiply uses fused multiply-adds here (its SIMD loops do)."""
     x = np.random.default_rng(0).normal(size=(4, 256))
