@@ -13,6 +13,7 @@ per step).
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import NamedTuple
@@ -387,9 +388,12 @@ def kernel_params(config: CrowdConfig) -> KernelParams:
     )
 
 
+_state_arrays = operator.attrgetter(*KernelState._fields)
+
+
 def _kernel_state(state: CrowdState) -> KernelState:
     """Copies of the state's arrays (the compiled step works in place)."""
-    return KernelState(*(getattr(state, name).copy() for name in KernelState._fields))
+    return KernelState(*[array.copy() for array in _state_arrays(state)])
 
 
 # The compiled step below works on whole batches, one helper call per step (not per episode),
@@ -545,13 +549,28 @@ def _advance(s, robot_cmd, given_vel, p, scratch):
 
 
 @njit(cache=True)
-def _step(s, robot_cmd, given_vel, p):
-    """``_advance`` with its own buffers (one step)."""
+def _step(arrays, robot_cmd, given_vel, params):
+    """``_advance`` with its own buffers (one step). arrays: a KernelState's arrays and params:
+    KernelParams' values, as plain tuples (numba works out a plain tuple argument's type in C,
+    a named tuple's in Python: about 3 µs more a call)."""
+    s, p = KernelState(*arrays), KernelParams(*params)
     _advance(s, robot_cmd, given_vel, p, _scratch(s.human_pos.shape[0], s.human_pos.shape[1], p))
 
 
 def _as_state(arrays: KernelState, step_index: int) -> CrowdState:
-    return CrowdState(step=step_index, **arrays._asdict())
+    return CrowdState(step_index, *arrays)  # KernelState: CrowdState's fields after step
+
+
+_last_params: tuple[CrowdConfig, tuple] | None = None
+
+
+def _step_params(config: CrowdConfig) -> tuple:
+    """``kernel_params(config)`` as a plain tuple, built again only when ``config`` is another
+    object than at the last call (a runner steps with one config frame after frame)."""
+    global _last_params
+    if _last_params is None or _last_params[0] is not config:
+        _last_params = (config, tuple(kernel_params(config)))
+    return _last_params[1]
 
 
 def _python_velocities(config: CrowdConfig, arrays: KernelState, step_index: int) -> np.ndarray:
@@ -576,11 +595,11 @@ def step(state: CrowdState, robot_velocity, config: CrowdConfig) -> CrowdState:
     cmd = np.asarray(robot_velocity, dtype=np.float64)
     if cmd.shape != (state.batch_size, 2):
         raise ValueError(f"robot_velocity: expected shape {(state.batch_size, 2)}, got {cmd.shape}")
-    if not np.all(np.isfinite(cmd)):
+    if not np.isfinite(cmd).all():
         raise ValueError("robot_velocity: all values must be finite")
     arrays = _kernel_state(state)
     given = _NO_VELOCITIES if config.compiled else _python_velocities(config, arrays, state.step)
-    _step(arrays, cmd, given, kernel_params(config))
+    _step(tuple(arrays), cmd, given, _step_params(config))
     return _as_state(arrays, state.step + 1)
 
 
@@ -601,24 +620,31 @@ class Termination:
         return self.timeout | self.collision | self.reached
 
 
+@njit(cache=True)
+def _termination_flags(timed_out, robot_pos, robot_goal, human_pos, collision_distance,
+                       goal_tolerance, flags):  # fmt: skip
+    """``termination``'s flags into flags (3, B) bool — rows timeout, collision, reached — from
+    robot_pos, robot_goal (B, 2) and human_pos (B, N, 2); timed_out: the state's step is the
+    timeout's."""
+    for b in range(robot_pos.shape[0]):
+        collision = False
+        for i in range(human_pos.shape[1]):
+            dx, dy = human_pos[b, i, 0] - robot_pos[b, 0], human_pos[b, i, 1] - robot_pos[b, 1]
+            collision = collision or np.sqrt(dx * dx + dy * dy) < collision_distance
+        gx, gy = robot_pos[b, 0] - robot_goal[b, 0], robot_pos[b, 1] - robot_goal[b, 1]
+        reached = np.sqrt(gx * gx + gy * gy) < goal_tolerance
+        flags[0, b] = timed_out
+        flags[1, b] = not timed_out and collision
+        flags[2, b] = not timed_out and not collision and reached
+
+
 def termination(state: CrowdState, config: CrowdConfig) -> Termination:
     """Timeout, then collision (robot–human centre distance < r_r + r_h), then reach goal."""
-    bsz = state.batch_size
-    timeout = np.full(bsz, state.step >= config.max_steps)
-    if state.n_humans:
-        dist = np.linalg.norm(state.human_pos - state.robot_pos[:, None, :], axis=-1).min(axis=1)
-    else:
-        dist = np.full(bsz, np.inf)
-    collision = ~timeout & (dist < config.bodies.collision_distance)
-    reached = (
-        ~timeout
-        & ~collision
-        & (
-            np.linalg.norm(state.robot_pos - state.robot_goal, axis=1)
-            < config.limits.goal_tolerance
-        )
-    )
-    return Termination(timeout=timeout, collision=collision, reached=reached)
+    flags = np.empty((3, state.batch_size), dtype=np.bool_)
+    _termination_flags(state.step >= config.max_steps, state.robot_pos, state.robot_goal,
+                       state.human_pos, float(config.bodies.collision_distance),
+                       float(config.limits.goal_tolerance), flags)  # fmt: skip
+    return Termination(timeout=flags[0], collision=flags[1], reached=flags[2])
 
 
 @njit(cache=True, inline="always")
