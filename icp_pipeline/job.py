@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from icp_pipeline.sim.scenario import Scenario
 
@@ -162,13 +163,12 @@ class JobSpec:
         return "_".join(parts)
 
     @cached_property
-    def identity_row(self) -> pd.DataFrame:
-        """``identity_frame`` of ``columns()``, one row (built once: it costs milliseconds)."""
-        return identity_frame(self.columns(), 1)
-
-    def identity_rows(self, rows: int) -> pd.DataFrame:
-        """``identity_frame(self.columns(), rows)``, repeated from ``identity_row``."""
-        return self.identity_row.iloc[np.zeros(rows, dtype=np.int64)].reset_index(drop=True)
+    def identity_table(self) -> pa.Table:
+        """``identity_frame`` of ``columns()``, one row, as an Arrow table whose pandas metadata
+        restores the nullable dtypes (built once: it costs milliseconds). ``take`` repeats it:
+        ``identity_table.take(np.zeros(rows, np.int64)).to_pandas()`` is
+        ``identity_frame(self.columns(), rows)``."""
+        return pa.Table.from_pandas(identity_frame(self.columns(), 1), preserve_index=False)
 
     def columns(self) -> dict[str, object]:
         """The identity columns of the result tables: group choices, humans, seed, the hash and

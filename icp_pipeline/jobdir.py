@@ -84,8 +84,11 @@ def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def write_parquet(frame: pd.DataFrame, path: Path) -> None:
-    atomic_write(path, lambda tmp: frame.to_parquet(tmp, index=False))
+def write_parquet(table: pa.Table, path: Path) -> None:
+    """Write ``table``, an Arrow table with the pandas metadata of its frame: for
+    ``pa.Table.from_pandas(frame, preserve_index=False)`` the file ``frame.to_parquet(path,
+    index=False)`` writes."""
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp))
 
 
 def write_json(data: dict, path: Path) -> None:
@@ -115,22 +118,25 @@ def read_parquet(path: Path) -> pd.DataFrame:
 def read_arrow(path: Path) -> pa.Table:
     """``read_parquet`` as an Arrow table (with the pandas metadata that restores the frame)."""
     try:
-        return pq.read_table(path)
+        with pq.ParquetFile(path) as file:
+            return file.read()
     except FileNotFoundError:
         raise JobFolderError(f"{path}: missing") from None
     except Exception as err:  # pyarrow raises several types for a damaged file
         raise JobFolderError(f"{path}: not a readable parquet table ({err})") from None
 
 
-def concat_tables(parts: list[pa.Table]) -> pd.DataFrame:
-    """The frames of ``parts`` concatenated (as ``pd.concat(ignore_index=True)`` of each one's
-    ``to_pandas()``); tables of one schema, the usual case, are joined in Arrow and converted
-    once, several times faster for a job's hundreds of one-case files."""
+def concat_tables(parts: list[pa.Table]) -> pa.Table:
+    """``parts`` concatenated: a table whose ``to_pandas()`` is
+    ``pd.concat(ignore_index=True)`` of each one's ``to_pandas()``. Tables of one schema, the
+    usual case, are joined in Arrow, several times faster for a job's hundreds of one-case
+    files; others (cases of another code version) through pandas."""
     if not parts:
-        return pd.DataFrame()
+        return pa.Table.from_pandas(pd.DataFrame(), preserve_index=False)
     if all(part.schema.equals(parts[0].schema, check_metadata=True) for part in parts):
-        return pa.concat_tables(parts).to_pandas()
-    return pd.concat([part.to_pandas() for part in parts], ignore_index=True)
+        return pa.concat_tables(parts).combine_chunks()
+    frame = pd.concat([part.to_pandas() for part in parts], ignore_index=True)
+    return pa.Table.from_pandas(frame, preserve_index=False)
 
 
 def expected_logs(spec: JobSpec) -> tuple[str, ...]:
@@ -144,10 +150,15 @@ def expected_logs(spec: JobSpec) -> tuple[str, ...]:
 
 
 class JobFolder:
-    """Paths, locks, atomic writes and checks of one job folder ``root``."""
+    """Paths, locks, atomic writes and checks of one job folder ``root``.
+
+    It keeps the tables of the cases it wrote, each with the SHA-256 of its file, so that
+    ``collect`` takes a table from memory instead of reading back a file that still holds
+    exactly it (a job's hundreds of small files)."""
 
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
+        self._written: dict[Path, tuple[str, pa.Table]] = {}  # file -> (SHA-256, its table)
 
     # -- paths ----------------------------------------------------------------------------------
     @property
@@ -364,27 +375,42 @@ class JobFolder:
     def write_case(
         self,
         case: int,
-        row: pd.DataFrame,
-        steps: pd.DataFrame,
+        row: pa.Table,
+        steps: pa.Table,
         provenance: dict,
         logs: Iterable[Path] = (),
     ) -> dict:
-        """Write a case's tables, then its provenance with the SHA-256 of the tables and of its
+        """Write a case's tables (its row of the cases table and its steps, Arrow tables with
+        their pandas metadata), then its provenance with the SHA-256 of the tables and of its
         recordings ``logs`` (already written): the case counts as finished once the provenance
         exists. Call it holding the case's claim. Returns the provenance written."""
+        tables = {self.case_file("steps", case): steps, self.case_file("cases", case): row}
         try:
-            write_parquet(steps, self.case_file("steps", case))
-            write_parquet(row, self.case_file("cases", case))
-            files = [self.case_file("steps", case), self.case_file("cases", case), *logs]
+            for path, table in tables.items():
+                write_parquet(table, path)
+            digests = {p: file_sha256(p) for p in [*tables, *logs]}
             record = {
                 **provenance,
                 "case": case,
-                "artefacts": {self.relative(p): file_sha256(p) for p in files},
+                "artefacts": {self.relative(p): digest for p, digest in digests.items()},
             }
             write_json(record, self.provenance_file(case))
         except OSError as err:
             raise JobFolderError(f"{self.root}: cannot write case {case} ({err})") from None
+        self._written.update({p: (digests[p], table) for p, table in tables.items()})
         return record
+
+    def case_table(self, table: str, case: int) -> pa.Table:
+        """Table ``table`` of case ``case``: the one this object wrote when the file still
+        holds it (the same SHA-256), otherwise read from the file; JobFolderError naming the
+        file when it is missing or damaged."""
+        path = self.case_file(table, case)
+        digest, written = self._written.get(path, (None, None))
+        try:
+            unchanged = written is not None and file_sha256(path) == digest
+        except OSError:  # missing or unreadable: read_arrow names it
+            unchanged = False
+        return written if unchanged else read_arrow(path)
 
     def collect(self) -> tuple[pd.DataFrame, list[str]]:
         """Rebuild cases.parquet and steps.parquet from the finished cases (call it holding
@@ -396,7 +422,7 @@ class JobFolder:
             frames = {}
             if not found:
                 try:
-                    frames = {t: read_arrow(self.case_file(t, case)) for t in TABLES}
+                    frames = {t: self.case_table(t, case) for t in TABLES}
                 except JobFolderError as err:
                     found = [str(err)]
             if found:
@@ -410,15 +436,14 @@ class JobFolder:
                 continue
             for table in TABLES:
                 parts[table].append(frames[table])
-        tables = {}
+        merged = {}
         for table in TABLES:
-            frame = concat_tables(parts[table])
+            merged[table] = concat_tables(parts[table])
             try:
-                write_parquet(frame, self.merged(table))
+                write_parquet(merged[table], self.merged(table))
             except OSError as err:
                 raise JobFolderError(f"{self.merged(table)}: cannot write ({err})") from None
-            tables[table] = frame
-        return tables["cases"], problems
+        return merged["cases"].to_pandas(), problems
 
     def discard_if_unused(self) -> None:
         """Remove the folder (and an emptied parent) when it holds no job yet, e.g. after a

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from icp_pipeline.eval.metrics import aggregate
 from icp_pipeline.eval.runner import EpisodeResult, result_metrics, run_episode
@@ -31,52 +32,121 @@ log = logging.getLogger(__name__)
 FALLBACKS = ("infeasible_solves", "cache_uses", "cache_exhausted", "undersized",
              "skipped_goal_events")  # fmt: skip
 STAGES = ("predict", "simulate", "predict_calibration", "quantile", "mpc", "orca")
+# Decision fields copied into the steps table as they are.
+STEP_FIELDS = ("mpc_status", "iterations", "mpc_solves", "infeasible_solves", "cache_use",
+               "cache_exhausted", "undersized")  # fmt: skip
+TAUS = 5  # the steps table's radius_tauJ and n_tauJ columns, J = 1..TAUS
 
 
-def steps_frame(result: EpisodeResult, case: int) -> pd.DataFrame:
-    """One row per planning step: radii and calibration sizes per τ, MPC status, counters,
-    stage timings (s)."""
-    rows = []
-    for t, d in enumerate(result.decisions):
-        if not d.planned:
-            continue
-        row = {
-            "case": case,
-            "t": t,
-            "mpc_status": d.mpc_status,
-            "iterations": d.iterations,
-            "mpc_solves": d.mpc_solves,
-            "infeasible_solves": d.infeasible_solves,
-            "cache_use": d.cache_use,
-            "cache_exhausted": d.cache_exhausted,
-            "undersized": d.undersized,
-            "vx": float(d.velocity[0]),
-            "vy": float(d.velocity[1]),
-            "min_dist": float(np.linalg.norm(result.humans[t] - result.robot[t], axis=1).min())
-            if result.humans.shape[1]
-            else np.nan,
-        }
-        for j in range(5):
-            row[f"radius_tau{j + 1}"] = float(d.radii[j]) if d.radii is not None else np.nan
-            row[f"n_tau{j + 1}"] = int(d.calibration_n[j]) if d.calibration_n is not None else 0
-        for stage in STAGES:
-            row[f"time_{stage}"] = d.timings.get(stage, 0.0)
-        row["time_total"] = sum(d.timings.values())
-        rows.append(row)
-    return pd.DataFrame(rows)
+def steps_columns(result: EpisodeResult, case: int) -> dict[str, np.ndarray]:
+    """The steps table's own columns, each (P,) for the episode's P planning steps: case, t,
+    MPC status, counters, executed velocity, distance to the nearest human (NaN without
+    humans), radius and calibration size per τ (NaN and 0 where none were computed), stage
+    timings and their total (s). An episode without planning step has no column at all."""
+    planned = [(t, d) for t, d in enumerate(result.decisions) if d.planned]
+    if not planned:
+        return {}
+    t = np.array([t for t, _ in planned], dtype=np.int64)
+    decisions = [d for _, d in planned]
+    velocity = np.array([d.velocity for d in decisions], dtype=np.float64)  # (P, 2)
+    if result.humans.shape[1]:
+        offsets = result.humans[t] - result.robot[t][:, None]  # (P, N, 2)
+        min_dist = np.linalg.norm(offsets, axis=2).min(axis=1).astype(np.float64)
+    else:
+        min_dist = np.full(len(t), np.nan)
+    radii = np.full((len(t), TAUS), np.nan)  # (P, TAUS)
+    sizes = np.zeros((len(t), TAUS), dtype=np.int64)  # (P, TAUS)
+    for i, d in enumerate(decisions):
+        if d.radii is not None:
+            radii[i] = d.radii[:TAUS]
+        if d.calibration_n is not None:
+            sizes[i] = d.calibration_n[:TAUS]
+    columns = {
+        "case": np.full(len(t), case, dtype=np.int64),
+        "t": t,
+        **{name: _column([getattr(d, name) for d in decisions]) for name in STEP_FIELDS},
+        "vx": velocity[:, 0],
+        "vy": velocity[:, 1],
+        "min_dist": min_dist,
+    }
+    for j in range(TAUS):
+        columns[f"radius_tau{j + 1}"] = radii[:, j]
+        columns[f"n_tau{j + 1}"] = sizes[:, j]
+    for stage in STAGES:
+        columns[f"time_{stage}"] = _column([d.timings.get(stage, 0.0) for d in decisions])
+    columns["time_total"] = _column([sum(d.timings.values()) for d in decisions])
+    return columns
 
 
-def with_identity(spec: JobSpec, frame: pd.DataFrame) -> pd.DataFrame:
-    """``frame`` with the spec's identity columns in front (nullable dtypes)."""
-    return pd.concat([spec.identity_rows(len(frame)), frame.reset_index(drop=True)], axis=1)
+def row_columns(case: int, metrics: dict) -> dict[str, np.ndarray]:
+    """The cases table's own columns of one case, each (1,): case, then ``metrics``."""
+    return {name: _column([value]) for name, value in {"case": case, **metrics}.items()}
 
 
-def run_case(
+def _column(values: list) -> np.ndarray:
+    """``values`` (R,) in the dtype numpy infers, str in an object array."""
+    column = np.asarray(values)
+    return column.astype(object) if column.dtype.kind == "U" else column
+
+
+class CaseTables:
+    """The Arrow tables of one job's cases: the spec's identity columns repeated in front of a
+    case's own columns, with the pandas metadata by which ``to_pandas()`` (and ``read_parquet``
+    of the written file) gives the frame pandas builds for them,
+    ``pd.concat([identity rows, pd.DataFrame(columns)], axis=1)`` (nullable identity dtypes).
+
+    That metadata is derived through pandas once per list of column names and Arrow types (a
+    job has a few: a case without planning step has no steps columns, ORCA no cr_tauJ); each
+    table is then assembled in Arrow."""
+
+    def __init__(self, spec: JobSpec) -> None:
+        self.identity = spec.identity_table  # one row
+        self._repeated = self.identity  # the identity row repeated, sliced by _identity_rows
+        self._schemas: dict[tuple, tuple[pa.Schema, list[pa.DataType]]] = {}
+
+    def row(self, case: int, metrics: dict) -> pa.Table:
+        """The case's row of the cases table (one row)."""
+        return self.table(row_columns(case, metrics))
+
+    def steps(self, case: int, result: EpisodeResult) -> pa.Table:
+        """The case's steps table (one row per planning step)."""
+        return self.table(steps_columns(result, case))
+
+    def table(self, columns: dict[str, np.ndarray]) -> pa.Table:
+        """The identity columns and ``columns`` (each (R,): numbers, bools or str in object
+        arrays), R rows."""
+        rows = len(next(iter(columns.values()))) if columns else 0
+        # NaN becomes null, as pandas converts it (read back, both are NaN)
+        arrays = [pa.array(values, from_pandas=True) for values in columns.values()]
+        key = (*columns, *(a.type for a in arrays))
+        if key not in self._schemas:
+            self._schemas[key] = self._pandas_schema(columns, rows)
+        schema, types = self._schemas[key]
+        own = [a if a.type == t else a.cast(t) for a, t in zip(arrays, types, strict=True)]
+        return pa.Table.from_arrays([*self._identity_rows(rows).columns, *own], schema=schema)
+
+    def _identity_rows(self, rows: int) -> pa.Table:
+        """The identity row repeated ``rows`` times."""
+        if rows > self._repeated.num_rows:
+            self._repeated = self.identity.take(np.zeros(2 * rows, dtype=np.int64))
+        return self._repeated.slice(0, rows)
+
+    def _pandas_schema(
+        self, columns: dict[str, np.ndarray], rows: int
+    ) -> tuple[pa.Schema, list[pa.DataType]]:
+        """The schema (pandas metadata included) of the frame pandas builds for ``columns``,
+        and the Arrow types of ``columns`` in it (str: large_string)."""
+        frame = pd.concat([self._identity_rows(rows).to_pandas(), pd.DataFrame(columns)], axis=1)
+        schema = pa.Schema.from_pandas(frame, preserve_index=False)
+        return schema, schema.types[self.identity.num_columns :]
+
+
+def play_case(
     spec: JobSpec, components: Components, case: int, recorders: list
-) -> tuple[pd.DataFrame, pd.DataFrame, EpisodeResult]:
+) -> tuple[dict, EpisodeResult]:
     """Run test case ``case``; ``recorders`` get every step and the end (a recorder with
-    ``discard`` drops its unfinished file when the case fails). Returns its table row (a one-row
-    frame), its steps and the episode."""
+    ``discard`` drops its unfinished file when the case fails). Returns its metrics
+    (``result_metrics``: the cases table's own columns) and the episode."""
     _, method_rng, crowd_rng = case_generators(spec.seed, case)
     fanout = _Fanout(recorders)
     try:
@@ -93,8 +163,17 @@ def run_case(
     except BaseException:
         fanout.discard()
         raise
-    row = with_identity(spec, pd.DataFrame([{"case": case, **metrics}]))
-    return row, with_identity(spec, steps_frame(result, case)), result
+    return metrics, result
+
+
+def run_case(
+    spec: JobSpec, components: Components, case: int, recorders: list
+) -> tuple[pd.DataFrame, pd.DataFrame, EpisodeResult]:
+    """``play_case``, returning the case's table row (a one-row frame) and steps as a job
+    writes them, and the episode."""
+    metrics, result = play_case(spec, components, case, recorders)
+    tables = CaseTables(spec)
+    return tables.row(case, metrics).to_pandas(), tables.steps(case, result).to_pandas(), result
 
 
 class _Fanout:
@@ -133,11 +212,11 @@ def make_recorders(spec: JobSpec, components: Components, folder: JobFolder, cas
     ]
 
 
-def log_fallbacks(row: dict) -> None:
+def log_fallbacks(case: int, metrics: dict) -> None:
     """Every fallback of a case reaches the job log (the counts are in cases.parquet too)."""
-    counted = {key: int(row[key]) for key in FALLBACKS if row[key]}
+    counted = {key: int(metrics[key]) for key in FALLBACKS if metrics[key]}
     if counted:
-        log.warning("case %d: %s", row["case"], ", ".join(f"{k} {v}" for k, v in counted.items()))
+        log.warning("case %d: %s", case, ", ".join(f"{k} {v}" for k, v in counted.items()))
 
 
 def _written_since(folder: JobFolder, case: int, since: str) -> bool:
@@ -181,6 +260,7 @@ def run_job(
             todo.append(k)
         if problems and folder.has_files(k):
             log.warning("case %d is computed again: %s", k, "; ".join(problems))
+    tables = CaseTables(spec)
 
     def compute(k: int, claim) -> None:
         try:
@@ -191,11 +271,12 @@ def run_job(
                 return  # finished by another process meanwhile
             case_started = now()
             recorders = make_recorders(spec, components, folder, k)
-            row, steps, _ = run_case(spec, components, k, recorders)
+            metrics, result = play_case(spec, components, k, recorders)
             paths = [getattr(r, "path", None) for r in recorders]
             written = [p for p in paths if isinstance(p, Path) and p.is_file()]
+            row, steps = tables.row(k, metrics), tables.steps(k, result)
             folder.write_case(k, row, steps, case_provenance(spec, case_started), written)
-            log_fallbacks(row.iloc[0].to_dict())
+            log_fallbacks(k, metrics)
         finally:
             claim.release()
 

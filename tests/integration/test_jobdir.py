@@ -454,16 +454,16 @@ def test_merging_in_arrow_equals_concatenating_the_frames(tmp_path):
     frames.append(frames[0].iloc[:0])  # a case with no planning step
     paths = []
     for k, frame in enumerate(frames):
-        write_parquet(frame, tmp_path / f"{k}.parquet")
+        write_parquet(pa.Table.from_pandas(frame, preserve_index=False), tmp_path / f"{k}.parquet")
         paths.append(tmp_path / f"{k}.parquet")
     tables = [read_arrow(p) for p in paths]
     want = pd.concat([t.to_pandas() for t in tables], ignore_index=True)
-    pd.testing.assert_frame_equal(concat_tables(tables), want, check_exact=True)
+    pd.testing.assert_frame_equal(concat_tables(tables).to_pandas(), want, check_exact=True)
     other = pa.Table.from_pandas(frames[0].assign(extra=1.0), preserve_index=False)
     mixed = [*tables, other]
     want = pd.concat([t.to_pandas() for t in mixed], ignore_index=True)
-    pd.testing.assert_frame_equal(concat_tables(mixed), want, check_exact=True)
-    assert concat_tables([]).empty
+    pd.testing.assert_frame_equal(concat_tables(mixed).to_pandas(), want, check_exact=True)
+    assert concat_tables([]).to_pandas().empty
 
 
 def test_only_code_and_configs_make_a_checkout_dirty(tmp_path):

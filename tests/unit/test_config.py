@@ -88,7 +88,8 @@ def test_identity_changes_with_results_not_with_cases_or_shards():
 
 
 @pytest.mark.parametrize("overrides", [(), ("method=orca",), ("method=acp_w", "es=sse")])
-def test_cached_identity_rows_equal_the_built_frame(overrides):
+def test_cached_identity_table_repeated_equals_the_built_frame(overrides):
+    import numpy as np
     import pandas as pd
 
     from icp_pipeline.job import identity_frame
@@ -96,7 +97,8 @@ def test_cached_identity_rows_equal_the_built_frame(overrides):
     spec = compose_spec(*overrides)
     for rows in (0, 1, 7):
         want = identity_frame(spec.columns(), rows)
-        pd.testing.assert_frame_equal(spec.identity_rows(rows), want, check_exact=True)
+        got = spec.identity_table.take(np.zeros(rows, dtype=np.int64)).to_pandas()
+        pd.testing.assert_frame_equal(got, want, check_exact=True)
 
 
 def test_checkpoint_counts_by_content_not_path(tmp_path):
