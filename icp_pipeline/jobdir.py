@@ -52,6 +52,9 @@ LOG_SUFFIXES = {
     "icp_pipeline.record.mcap_log.McapRecorder": ".mcap",
     "icp_pipeline.record.rerun_log.RerunRecorder": ".rrd",
 }
+# No dictionary pages nor statistics: for a case's few rows they cost more time (a fifth of
+# the writing) than they save space, and the merged tables are as small without them.
+PARQUET_OPTIONS = {"use_dictionary": False, "write_statistics": False}
 _CASE_FILE = re.compile(r"^(?:case_)?(\d+)\.")  # NNNNN.parquet, NNNNN.json, case_NNNNN.mcap
 
 
@@ -87,8 +90,8 @@ def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
 def write_parquet(table: pa.Table, path: Path) -> None:
     """Write ``table``, an Arrow table with the pandas metadata of its frame: for
     ``pa.Table.from_pandas(frame, preserve_index=False)`` the file ``frame.to_parquet(path,
-    index=False)`` writes."""
-    atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+    index=False, **PARQUET_OPTIONS)`` writes."""
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp, **PARQUET_OPTIONS))
 
 
 def write_json(data: dict, path: Path) -> None:

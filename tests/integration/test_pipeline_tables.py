@@ -71,14 +71,16 @@ def reference_tables(spec, case: int, metrics: dict, result: EpisodeResult):
 
 
 def assert_written_alike(table: pa.Table, frame: pd.DataFrame, tmp_path) -> None:
-    """``table`` written by the job and ``frame`` written by pandas: the same file."""
-    ours, theirs = tmp_path / "ours.parquet", tmp_path / "theirs.parquet"
+    """``table`` written by the job and ``frame`` written by pandas (as before, and with the
+    job's writer options: the same file)."""
+    ours, before, alike = (tmp_path / f"{name}.parquet" for name in ("ours", "before", "alike"))
     write_parquet(table, ours)
-    frame.to_parquet(theirs, index=False)
+    frame.to_parquet(before, index=False)
+    frame.to_parquet(alike, index=False, **jobdir.PARQUET_OPTIONS)
     pd.testing.assert_frame_equal(table.to_pandas(), frame, check_exact=True)
-    pd.testing.assert_frame_equal(read_parquet(ours), pd.read_parquet(theirs), check_exact=True)
-    assert pq.read_schema(ours).equals(pq.read_schema(theirs), check_metadata=True)
-    assert ours.read_bytes() == theirs.read_bytes()
+    pd.testing.assert_frame_equal(read_parquet(ours), pd.read_parquet(before), check_exact=True)
+    assert pq.read_schema(ours).equals(pq.read_schema(before), check_metadata=True)
+    assert ours.read_bytes() == alike.read_bytes()
 
 
 # --------------------------------------------------------------------------- episodes
