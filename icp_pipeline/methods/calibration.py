@@ -19,7 +19,7 @@ from icp_pipeline.conformal.quantile import UNDERSIZED_RULES, radii_per_step
 from icp_pipeline.predict.base import Predictor
 from icp_pipeline.predict.history import Windows, anchored_windows, distinct_windows, windows
 from icp_pipeline.sim.config import Bodies, CrowdConfig, EpisodeLimits, GoalDynamics, OrcaHumans
-from icp_pipeline.sim.crowd import CrowdState, initial_state, rollout
+from icp_pipeline.sim.crowd import CrowdState, copies, rollout
 
 HUMAN_GOAL_MODES = ("true", "inferred")
 # Which windows calibrate the real prediction at frame t: the simulated frames only (SPEC §4),
@@ -113,25 +113,7 @@ def calibration_state(
 
     goals (N, 2) and v_pref (N,) replace the true ones when given (``human_goals: inferred``).
     """
-    goals = real.human_goal[0] if goals is None else goals
-    v_pref = real.v_pref[0] if v_pref is None else v_pref
-
-    def tile(a: np.ndarray) -> np.ndarray:
-        return np.repeat(np.asarray(a)[None], cs, axis=0)
-
-    return initial_state(
-        tile(real.robot_pos[0]),
-        tile(real.robot_goal[0]),
-        tile(real.human_pos[0]),
-        tile(goals),
-        tile(v_pref),
-        config,
-        rng,
-        robot_vel=tile(real.robot_vel[0]),
-        human_vel=tile(real.human_vel[0]),
-        human_id=tile(real.human_id[0]),
-        step=real.step,
-    )
+    return copies(real, cs, config, rng, human_goal=goals, v_pref=v_pref)
 
 
 def check_conformal_args(

@@ -253,7 +253,61 @@ def initial_state(
     }
     if np.any(arrays["v_pref"] < 0):
         raise ValueError("v_pref: values must be non-negative")
-    goals = config.goals
+    ids = (
+        np.tile(np.arange(n, dtype=np.int64), (bsz, 1))
+        if human_id is None
+        else np.array(human_id, dtype=np.int64)
+    )
+    if ids.shape != (bsz, n):
+        raise ValueError(f"human_id: expected shape {(bsz, n)}, got {ids.shape}")
+    return _fresh_state(arrays, ids, int(step), config.goals, rng)
+
+
+def copies(
+    state: CrowdState,
+    cs: int,
+    config: CrowdConfig,
+    rng: np.random.Generator | None = None,
+    *,
+    human_goal=None,
+    v_pref=None,
+) -> CrowdState:
+    """``cs`` copies of episode 0 of ``state``, each a fresh start at its frame: its positions,
+    velocities, goals, speeds and ids, no goal event used yet, and goal-dynamics pools drawn
+    from ``rng`` episode after episode — the state ``initial_state`` makes of the tiled arrays,
+    without checking again what a state holds. human_goal (N, 2) and v_pref (N,) replace
+    episode 0's when given (checked)."""
+    if isinstance(cs, bool) or int(cs) != cs or cs < 1:
+        raise ValueError(f"cs: must be an integer >= 1, got {cs}")
+    n = state.n_humans
+
+    def tile(a: np.ndarray) -> np.ndarray:
+        return np.repeat(a[None], cs, axis=0)
+
+    if human_goal is not None:
+        human_goal = _checked("human_goal", human_goal, (n, 2))
+    if v_pref is not None:
+        v_pref = _checked("v_pref", v_pref, (n,))
+        if np.any(v_pref < 0):
+            raise ValueError("v_pref: values must be non-negative")
+    arrays = {
+        "robot_pos": tile(state.robot_pos[0]),
+        "robot_goal": tile(state.robot_goal[0]),
+        "robot_vel": tile(state.robot_vel[0]),
+        "human_pos": tile(state.human_pos[0]),
+        "human_goal": tile(state.human_goal[0] if human_goal is None else human_goal),
+        "human_vel": tile(state.human_vel[0]),
+        "v_pref": tile(state.v_pref[0] if v_pref is None else v_pref),
+    }
+    return _fresh_state(arrays, tile(state.human_id[0]), state.step, config.goals, rng)
+
+
+def _fresh_state(
+    arrays: dict, ids: np.ndarray, step: int, goals: GoalDynamics, rng: np.random.Generator | None
+) -> CrowdState:
+    """The state of checked arrays (B episodes of N humans: robot_pos ... v_pref, ids (B, N))
+    with no goal event used yet and its goal-dynamics pools drawn from ``rng``."""
+    bsz, n = ids.shape
     s, k, e = goals.max_goal_shifts, goals.candidates, goals.max_end_goal_changes
     arrays.update(
         shift_threshold=np.zeros((bsz, n, s)),
@@ -265,15 +319,8 @@ def initial_state(
         if rng is None:
             raise ValueError("rng: a generator is required when goal dynamics are on")
         _draw_goal_dynamics_batch(arrays, goals, rng)
-    ids = (
-        np.tile(np.arange(n, dtype=np.int64), (bsz, 1))
-        if human_id is None
-        else np.array(human_id, dtype=np.int64)
-    )
-    if ids.shape != (bsz, n):
-        raise ValueError(f"human_id: expected shape {(bsz, n)}, got {ids.shape}")
     return CrowdState(
-        step=int(step),
+        step=step,
         human_id=ids,
         goal_changes=np.zeros((bsz, n), dtype=np.int64),
         next_id=ids.max(axis=1, initial=-1) + 1,

@@ -296,3 +296,46 @@ def test_batched_goal_draws_equal_the_episode_loop_bit_for_bit(shifts, ends, pre
             if bitgen is np.random.PCG64:
                 assert fast.bit_generator.state == slow.bit_generator.state
             assert fast.integers(0, 2**40, 5).tolist() == slow.integers(0, 2**40, 5).tolist()
+
+
+@pytest.mark.parametrize("replace", [False, True])
+def test_copies_equal_initial_state_of_the_tiled_episode(replace):
+    """``copies`` (no re-checks) makes the state ``initial_state`` makes of episode 0's arrays
+    tiled, field by field, with the generator left in the same state; replaced goals and
+    speeds are checked."""
+    from dataclasses import fields
+
+    from icp_pipeline.sim.crowd import copies
+
+    config = CrowdConfig(goals=GoalDynamics(goal_shifts=True, end_goal_changes=True))
+    scenarios = [circle_crossing(6, case_rng(2, k)) for k in range(2)]
+    state = from_scenarios(scenarios, config, np.random.default_rng(0))
+    for _ in range(9):  # moving, with used goal events
+        state = step(state, [[0.4, 0.2], [0.1, -0.3]], config)
+    goals = np.random.default_rng(1).normal(size=(6, 2)) if replace else state.human_goal[0]
+    v_pref = np.full(6, 0.7) if replace else state.v_pref[0]
+
+    def tile(a):
+        return np.repeat(a[None], 5, axis=0)
+
+    fast, slow = np.random.default_rng(4), np.random.default_rng(4)
+    got = copies(
+        state, 5, config, fast, **(dict(human_goal=goals, v_pref=v_pref) if replace else {})
+    )
+    want = initial_state(
+        tile(state.robot_pos[0]), tile(state.robot_goal[0]), tile(state.human_pos[0]),
+        tile(goals), tile(v_pref), config, slow, robot_vel=tile(state.robot_vel[0]),
+        human_vel=tile(state.human_vel[0]), human_id=tile(state.human_id[0]), step=state.step,
+    )  # fmt: skip
+    for f in fields(want):
+        x, y = getattr(got, f.name), getattr(want, f.name)
+        if isinstance(y, np.ndarray):
+            assert x.dtype == y.dtype and not np.shares_memory(x, getattr(state, f.name))
+        np.testing.assert_array_equal(x, y, err_msg=f.name)
+    assert fast.bit_generator.state == slow.bit_generator.state
+    with pytest.raises(ValueError, match="v_pref"):
+        copies(state, 5, config, fast, v_pref=np.full(6, -1.0))
+    with pytest.raises(ValueError, match="human_goal"):
+        copies(state, 5, config, fast, human_goal=np.zeros((5, 2)))
+    with pytest.raises(ValueError, match="cs"):
+        copies(state, 0, config, fast)
