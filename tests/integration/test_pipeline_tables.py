@@ -86,7 +86,7 @@ def assert_written_alike(table: pa.Table, frame: pd.DataFrame, tmp_path) -> None
 # --------------------------------------------------------------------------- episodes
 
 
-def decision(t: int, planned=True, radii=True, humans=3, **fields) -> Decision:
+def decision(t: int, planned=True, radii=True, **fields) -> Decision:
     """A synthetic decision at frame ``t`` (radii and calibration sizes per τ, or none)."""
     tau = np.arange(1, 6)
     return Decision(
