@@ -79,15 +79,35 @@ def history_from_frames(
     t = int(fv.sum()) - 1
     if t < 0 or not np.all(fv[: t + 1]):
         raise ValueError("frame_valid: must mark a non-empty prefix of the frames")
-    frames = np.arange(t - T_OBS + 1, t + 1)
-    inside = frames >= 0
-    idx = np.maximum(frames, 0)  # padded frames repeat frame 0
-    history = pos[idx].transpose(1, 0, 2).copy()
-    same = _same_identity(ids[idx], np.array(T_OBS - 1))
-    valid = np.empty(history.shape[:2], dtype=bool)
-    valid[0] = inside
-    valid[1:] = (same & inside[:, None]).T
+    history = np.empty((pos.shape[1], T_OBS, 2))
+    valid = np.empty((pos.shape[1], T_OBS), dtype=bool)
+    _gather_history(pos, np.ascontiguousarray(ids, dtype=np.int64), t, history, valid)
     return history, valid
+
+
+@njit(cache=True)
+def _gather_history(positions, ids, t, history, valid):
+    """Frames t-T_obs+1..t of positions (T, 1+N, 2) into history (1+N, T_obs, 2) and valid
+    (1+N, T_obs): frames before 0 repeat frame 0 and are unobserved; a human's frame is valid
+    when its id does not change between it and frame t (ids (T, N))."""
+    t_obs = history.shape[1]
+    first = t - t_obs + 1
+    for k in range(t_obs):
+        f = max(first + k, 0)
+        for a in range(positions.shape[1]):
+            history[a, k, 0] = positions[f, a, 0]
+            history[a, k, 1] = positions[f, a, 1]
+        valid[0, k] = first + k >= 0
+    for i in range(ids.shape[1]):
+        same = True  # no id change between this frame and t, walking back from t
+        for k in range(t_obs - 1, -1, -1):
+            f = first + k
+            if f < 0:
+                valid[1 + i, k] = False
+                continue
+            if f < t and ids[f, i] != ids[f + 1, i]:
+                same = False
+            valid[1 + i, k] = same
 
 
 def windows(

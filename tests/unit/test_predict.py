@@ -217,6 +217,22 @@ def test_history_from_frames_pads_and_invalidates_before_id_change():
         history_from_frames(positions, ids[:, :1])
 
 
+def test_history_from_frames_equals_the_window_ending_at_the_last_frame():
+    """The real predictor input at frame t is the calibration window (``windows``, an
+    independent gather) whose last observed frame is t, with id changes and front padding."""
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        t_all, n = int(rng.integers(T_PRED + 1, 20)), int(rng.integers(0, 5))
+        frames = rng.normal(size=(t_all, 1 + n, 2))
+        ids = np.cumsum(rng.random((t_all, n)) < 0.2, axis=0) * 10 + np.arange(n)
+        w = windows(frames[None, :, 0], frames[None, :, 1:], ids[None], np.array([t_all]),
+                    stride=1, min_history=1)  # fmt: skip
+        for t in range(t_all - T_PRED):  # window t ends at frame t
+            history, valid = history_from_frames(frames[: t + 1], ids[: t + 1])
+            np.testing.assert_array_equal(valid, w.valid[t])
+            np.testing.assert_array_equal(history, w.history[t])
+
+
 def test_windows_on_a_hand_built_case():
     b, t, n = 2, 14, 2
     robot = np.zeros((b, t, 2))
