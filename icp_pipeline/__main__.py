@@ -7,18 +7,25 @@ a refused one exits 2 with a message naming the key and leaves no folder behind.
 
 from __future__ import annotations
 
+import atexit
+import gc
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 
 import hydra
+from hydra.core.global_hydra import GlobalHydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.singleton import Singleton
+from hydra.core.utils import setup_globals
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
-from tqdm import tqdm
 
 from icp_pipeline.instantiate import CONFIG_PATH, ConfigError, build_components, spec_from_config
-from icp_pipeline.jobdir import JobFolder
-from icp_pipeline.pipeline import format_table, run_job
+
+JOBLIB_LAUNCHER = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
+# What checking a point gives: (its composed config, None), or (None, why it is refused).
+Checked = tuple[DictConfig | None, str | None]
 
 
 def refuse(error: Exception) -> None:
@@ -26,32 +33,146 @@ def refuse(error: Exception) -> None:
     sys.exit(2)
 
 
+def exit_without_final_collection() -> None:
+    """Let this process skip the interpreter's last garbage collections when it exits: every
+    object then alive moves to the permanent generation (``gc.freeze``), and the system takes
+    the memory back. A process that has imported torch, numba and pandas otherwise spends
+    ~0.4 s in them, and a sweep waits for its pool's workers to exit. Registered once per
+    process however often it is called; the other exit handlers still run."""
+    atexit.unregister(gc.freeze)
+    atexit.register(gc.freeze)
+
+
+def sweep_points(config: DictConfig) -> list[list[str]]:
+    """The overrides of every job of the sweep of ``config``, in the basic sweeper's order."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    params = [f"{k}={v}" for k, v in (config.hydra.sweeper.get("params") or {}).items()]
+    parsed = OverridesParser.create().parse_overrides([*params, *config.hydra.overrides.task])
+    return [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
+
+
+def check_point(loader, config: DictConfig, overrides: list[str]) -> Checked:
+    """Compose one point of the sweep of ``config`` as its job will be composed (the
+    launchers' ``load_sweep_config``) and build its components."""
+    try:
+        cfg = loader.load_sweep_config(config, list(overrides))
+        choices = OmegaConf.to_container(cfg.hydra.runtime.choices)
+        build_components(spec_from_config(cfg, choices))
+    except ConfigError as error:
+        return None, str(error)
+    except Exception as error:  # a composition error of one point
+        return None, f"{type(error).__name__}: {error}"
+    return cfg, None
+
+
+def check_point_in_worker(
+    singletons: dict, loader, config: DictConfig, overrides: list[str]
+) -> Checked:
+    """``check_point`` in a worker of the joblib launcher's pool, after setting Hydra's globals
+    up as the launcher does before each job there."""
+    setup_globals()
+    Singleton.set_state(singletons)
+    exit_without_final_collection()
+    return check_point(loader, config, overrides)
+
+
+def joblib_settings(config: DictConfig) -> dict:
+    """The ``joblib.Parallel`` arguments the joblib launcher runs the jobs of ``config`` with
+    (its ``launch``): a pool started with them is the one joblib hands the launcher again."""
+    from hydra_plugins.hydra_joblib_launcher._core import process_joblib_cfg
+
+    settings = OmegaConf.to_container(config.hydra.launcher, resolve=True)
+    settings.pop("_target_")
+    settings["backend"] = "loky"
+    process_joblib_cfg(settings)
+    return settings
+
+
+def in_joblib_pool(config: DictConfig) -> bool:
+    """Whether the jobs of ``config`` run in a pool of worker processes of the joblib launcher
+    (with one job at a time, joblib runs them in this process)."""
+    from joblib import effective_n_jobs
+
+    launcher = config.hydra.launcher
+    return launcher.get("_target_") == JOBLIB_LAUNCHER and effective_n_jobs(launcher.n_jobs) > 1
+
+
+def check_points(loader, config: DictConfig, points: list[list[str]]) -> Iterable[Checked]:
+    """``check_point`` of every point, in order. When the jobs run in the joblib launcher's
+    pool, there, all at once: the workers start (imports, ~2 s each) while they check, and the
+    jobs reuse them. Otherwise one by one in this process, up to the first refusal."""
+    if not in_joblib_pool(config):
+        return (check_point(loader, config, overrides) for overrides in points)
+    from joblib import Parallel, delayed
+
+    singletons = Singleton.get_state()
+    return Parallel(**joblib_settings(config))(
+        delayed(check_point_in_worker)(singletons, loader, config, overrides)
+        for overrides in points
+    )
+
+
+class ComposedPoints:
+    """Stands in for a config loader's ``load_sweep_config`` while Hydra's basic sweeper
+    validates the points the check has just composed (``validate_batch_is_legal``, which
+    composes every point again only to catch composition errors): it hands back the check's
+    config of each point, once, instead of composing it again (~0.1 s a point). Any other call
+    composes as usual. Once every point was handed back the loader's own method is back, and
+    it never travels with the loader to a job (it is pickled empty): a job composes its own."""
+
+    def __init__(self, loader, config: DictConfig, composed: dict[tuple[str, ...], DictConfig]):
+        self.loader = loader
+        self.config = config
+        self.composed = composed
+
+    def install(self) -> None:
+        vars(self.loader)["load_sweep_config"] = self
+
+    def uninstall(self) -> None:
+        vars(self.loader).pop("load_sweep_config", None)
+
+    def __call__(self, master_config: DictConfig, sweep_overrides: list[str]) -> DictConfig:
+        key = tuple(sweep_overrides)
+        if master_config is self.config and key in self.composed:
+            cfg = self.composed.pop(key)
+        else:
+            cfg = type(self.loader).load_sweep_config(self.loader, master_config, sweep_overrides)
+        if not self.composed:
+            self.uninstall()
+        return cfg
+
+    def __getstate__(self) -> dict:
+        return {**vars(self), "config": None, "composed": {}}
+
+
 class ValidateSweep(Callback):
-    """Before a sweep launches any job, compose and check every point of it."""
+    """Before a sweep launches any job, compose and check every point of it (see
+    ``check_points``); Hydra's sweeper then validates the points with the configs checked."""
 
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
-        from hydra import compose
-        from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-        from hydra.core.override_parser.overrides_parser import OverridesParser
-
-        params = [f"{k}={v}" for k, v in (config.hydra.sweeper.get("params") or {}).items()]
-        parsed = OverridesParser.create().parse_overrides([*params, *config.hydra.overrides.task])
-        points = [job for batch in BasicSweeper.split_arguments(parsed, None) for job in batch]
-        name = config.hydra.job.config_name
-        for overrides in points:
-            try:
-                cfg = compose(name, overrides=list(overrides), return_hydra_config=True)
-                choices = OmegaConf.to_container(cfg.hydra.runtime.choices)
-                build_components(spec_from_config(cfg, choices))
-            except ConfigError as error:
-                refuse(f"{' '.join(overrides)}: {error}")
-            except Exception as error:  # a composition error of one point
-                refuse(f"{' '.join(overrides)}: {type(error).__name__}: {error}")
+        loader = GlobalHydra.instance().config_loader()  # the one Hydra's sweeper uses
+        points = sweep_points(config)
+        composed = {}
+        checked = check_points(loader, config, points)
+        for overrides, (cfg, problem) in zip(points, checked, strict=True):
+            if problem is not None:
+                refuse(f"{' '.join(overrides)}: {problem}")
+            composed[tuple(overrides)] = cfg
+        ComposedPoints(loader, config, composed).install()
         print(f"sweep: {len(points)} configurations checked", file=sys.stderr)
 
 
 @hydra.main(version_base="1.3", config_path=CONFIG_PATH, config_name="config")
 def main(cfg: DictConfig) -> None:
+    """One job: check and build its components, run its cases, print its table."""
+    from tqdm import tqdm
+
+    from icp_pipeline.jobdir import JobFolder
+    from icp_pipeline.pipeline import format_table, run_job
+
+    exit_without_final_collection()
     runtime = HydraConfig.get().runtime
     folder = JobFolder(Path(runtime.output_dir))
     try:
@@ -83,6 +204,7 @@ def hoist_multirun_flag(argv: list[str]) -> list[str]:
 
 def cli() -> None:
     sys.argv = hoist_multirun_flag(sys.argv)
+    exit_without_final_collection()
     main()
 
 

@@ -6,10 +6,15 @@ that touches Hydra.
   missing arguments, scalar types), for our classes and a user's alike, before anything is built.
 - ``build_components`` instantiates every group with ``hydra.utils.instantiate``; every error
   becomes a ``ConfigError`` naming the key.
+
+The component modules (torch, numba, pandas: ~2 s) are imported when first needed, not with this
+module: the parent process of a sweep that runs its jobs elsewhere (the joblib launcher's pool)
+composes configurations and never builds a component, and its pool starts that much sooner.
 """
 
 from __future__ import annotations
 
+import functools
 import inspect
 import logging
 import re
@@ -17,18 +22,18 @@ import types
 import typing
 from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hydra.core.config_store import ConfigStore
 from hydra.errors import InstantiationException
 from hydra.utils import get_object, instantiate
 from omegaconf import MISSING, OmegaConf
 
-from icp_pipeline.job import JobSpec, draw_scenarios
-from icp_pipeline.methods.base import EXECUTION_SCHEMES
-from icp_pipeline.predict.base import T_OBS, T_PRED, Predictor
-from icp_pipeline.sim.config import CrowdConfig
-from icp_pipeline.sim.scenario import Scenario, ScenarioGenerator
+if TYPE_CHECKING:
+    from icp_pipeline.job import JobSpec
+    from icp_pipeline.predict.base import Predictor
+    from icp_pipeline.sim.config import CrowdConfig
+    from icp_pipeline.sim.scenario import Scenario, ScenarioGenerator
 
 _SOURCE_CONF = Path(__file__).resolve().parents[1] / "conf"
 # A source checkout (or editable install) reads the top-level conf/; a wheel ships it inside.
@@ -107,6 +112,8 @@ ConfigStore.instance().store(name="job_schema", node=JobSchema)
 
 def job_folder(method: str, predictor: str, simulator: str, scenario: str, *, _root_) -> str:
     """The job folder's name (readable settings + identity hash) from the composed config."""
+    from icp_pipeline.job import JobSpec
+
     task = OmegaConf.masked_copy(_root_, [k for k in _root_ if k != "hydra"])
     plain = OmegaConf.to_container(task, resolve=True)
     choices = dict(method=method, predictor=predictor, simulator=simulator, scenario=scenario)
@@ -150,28 +157,34 @@ def _positive_number(v) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool) and v > 0
 
 
-TOP_LEVEL_RULES: tuple[tuple[str, typing.Callable, str], ...] = (
-    ("humans", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1"),
-    ("cases", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1"),
-    ("ni", lambda v: _is_int(v) and v >= 0, "must be an integer >= 0"),
-    ("cs", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1"),
-    ("alpha", lambda v: isinstance(v, int | float) and 0 < v < 1, "must lie in (0, 1)"),
-    ("es", lambda v: v in EXECUTION_SCHEMES, f"must be one of {EXECUTION_SCHEMES}"),
-    ("seed", lambda v: _is_int(v) and v >= 0, "must be an integer >= 0"),
-    ("name", lambda v: bool(re.fullmatch(r"[\w.=-]+", v)), "must be a plain folder name"),
-    ("physics.time_step", _positive_number, "must be > 0"),
-    ("physics.robot_radius", _positive_number, "must be > 0"),
-    ("physics.human_radius", _positive_number, "must be > 0"),
-    ("physics.goal_tolerance", _positive_number, "must be > 0"),
-    ("physics.t_obs", lambda v: v == T_OBS, f"the predictor interface has T_obs = {T_OBS}"),
-    ("physics.t_pred", lambda v: v == T_PRED, f"the predictor interface has T_pred = {T_PRED}"),
-    ("shard.count", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1"),
-)
+@functools.cache
+def top_level_rules() -> tuple[tuple[str, typing.Callable, str], ...]:
+    """(key, test, what is allowed) of every value of the primary config's own keys."""
+    from icp_pipeline.methods.base import EXECUTION_SCHEMES
+    from icp_pipeline.predict.base import T_OBS, T_PRED
+
+    return (
+        ("humans", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1"),
+        ("cases", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1"),
+        ("ni", lambda v: _is_int(v) and v >= 0, "must be an integer >= 0"),
+        ("cs", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1"),
+        ("alpha", lambda v: isinstance(v, int | float) and 0 < v < 1, "must lie in (0, 1)"),
+        ("es", lambda v: v in EXECUTION_SCHEMES, f"must be one of {EXECUTION_SCHEMES}"),
+        ("seed", lambda v: _is_int(v) and v >= 0, "must be an integer >= 0"),
+        ("name", lambda v: bool(re.fullmatch(r"[\w.=-]+", v)), "must be a plain folder name"),
+        ("physics.time_step", _positive_number, "must be > 0"),
+        ("physics.robot_radius", _positive_number, "must be > 0"),
+        ("physics.human_radius", _positive_number, "must be > 0"),
+        ("physics.goal_tolerance", _positive_number, "must be > 0"),
+        ("physics.t_obs", lambda v: v == T_OBS, f"the predictor interface has T_obs = {T_OBS}"),
+        ("physics.t_pred", lambda v: v == T_PRED, f"the predictor interface has T_pred = {T_PRED}"),
+        ("shard.count", lambda v: _is_int(v) and v >= 1, "must be an integer >= 1"),
+    )
 
 
 def check_top_level(cfg: dict) -> None:
     """The primary config's own values (types were checked at compose time)."""
-    for key, ok, allowed in TOP_LEVEL_RULES:
+    for key, ok, allowed in top_level_rules():
         node = cfg
         for part in key.split("."):
             node = node[part]
@@ -345,6 +358,10 @@ def check_spec(spec: JobSpec) -> None:
 def build_components(spec: JobSpec) -> Components:
     """Check, then build every component of ``spec``; ConfigError naming the key on any fault.
     Draws every case's scenario too (a crowd too dense to place is refused here)."""
+    from icp_pipeline.job import draw_scenarios
+    from icp_pipeline.sim.config import CrowdConfig
+    from icp_pipeline.sim.scenario import ScenarioGenerator
+
     check_spec(spec)
     cfg = spec.config
     scenario = _instantiate(cfg["scenario"], "scenario")
@@ -385,6 +402,8 @@ def build_components(spec: JobSpec) -> Components:
 
 def spec_from_config(cfg, choices: dict[str, str]) -> JobSpec:
     """The JobSpec of a composed config (DictConfig or plain dict) and its group choices."""
+    from icp_pipeline.job import JobSpec
+
     if OmegaConf.is_config(cfg):
         task = OmegaConf.masked_copy(cfg, [k for k in cfg if k != "hydra"])
         plain = OmegaConf.to_container(task, resolve=True)

@@ -189,3 +189,12 @@ def test_launchers_run_shards_that_merge_into_all_cases(tmp_path, launcher):
         merged.drop(columns=["wall_time", "plan_time_mean"]).reset_index(drop=True),
         expected.drop(columns=["wall_time", "plan_time_mean"]),
     )
+
+
+def test_the_entry_imports_no_component_module_before_it_builds_one():
+    """The parent of a joblib sweep composes and launches, and builds nothing: it imports
+    neither torch nor numba, so the pool that checks the points starts ~2 s sooner."""
+    code = "import sys, icp_pipeline.__main__; print(sorted({'torch', 'numba'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == ["[]"]

@@ -95,12 +95,17 @@ def test_refused_job_leaves_no_folder_and_never_blocks_the_corrected_command(tmp
     assert len(pd.read_parquet(runs / "job" / "cases.parquet")) == 1
 
 
-def test_a_sweep_with_one_bad_point_computes_nothing(tmp_path):
-    out = cli(*FAST, f"hydra.sweep.dir={tmp_path}", "-m", "humans=3,0")
+@pytest.mark.parametrize("launcher", ["basic", "joblib", "submitit_local"])
+def test_a_sweep_with_one_bad_point_computes_nothing(tmp_path, launcher):
+    """Whichever launcher runs the jobs (the joblib launcher's pool checks the points), a bad
+    point is refused by name before any job, and no folder is left behind."""
+    sweep = tmp_path / "sweep"
+    out = cli(*FAST, f"launcher={launcher}", f"hydra.sweep.dir={sweep}", "-m", "humans=0,3,-1")
     assert out.returncode == 2
     assert "humans=0" in out.stderr and "config key 'humans'" in out.stderr
+    assert "humans=-1" not in out.stderr  # the first bad point of the sweep is named
     assert "Traceback" not in out.stderr
-    assert not list(tmp_path.glob("*/cases.parquet"))
+    assert not sweep.exists()
 
 
 def test_overwrite_no_means_false(tmp_path):

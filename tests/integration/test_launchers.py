@@ -1,6 +1,8 @@
-"""Cluster launchers: the SLURM preset is ready for a real cluster (requeue, one core, memory, a
-job name), and a submitit job that is preempted or killed mid-way resumes without recomputing
-the cases it had finished (submitit_local runs SLURM's code path on this machine)."""
+"""Launchers: the SLURM preset is ready for a real cluster (requeue, one core, memory, a job
+name), and a submitit job that is preempted or killed mid-way resumes without recomputing the
+cases it had finished (submitit_local runs SLURM's code path on this machine). A sweep's check
+starts the joblib launcher's pool, which then runs the jobs, and Hydra's sweeper does not
+compose the checked points again."""
 
 import os
 import signal
@@ -12,6 +14,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
+
+from icp_pipeline.instantiate import CONFIG_PATH
 
 from ..conftest import REPO_ROOT
 
@@ -133,3 +137,93 @@ def test_killed_submitit_job_resumes_when_run_again(tmp_path):
     _, stderr = rerun.communicate(timeout=400)
     assert rerun.returncode == 0, stderr
     assert_resumed(tmp_path, before)
+
+
+FAST = ["predictor=cv", "humans=3", "ni=1", "cs=2", "cases=1", "progress=false", "record=none"]
+
+
+@pytest.fixture
+def config_loader():
+    """Hydra's config loader, initialised with the package's configs for the test."""
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    with initialize_config_dir(config_dir=CONFIG_PATH, version_base="1.3"):
+        yield GlobalHydra.instance().config_loader()
+
+
+def multirun_config(loader, *overrides):
+    """The primary config of `python -m icp_pipeline -m OVERRIDES`, as Hydra composes it."""
+    from hydra.types import RunMode
+
+    return loader.load_configuration("config", list(overrides), run_mode=RunMode.MULTIRUN)
+
+
+def child_processes() -> set[int]:
+    """PIDs of this process's children."""
+    tasks = Path("/proc/self/task").iterdir()
+    return {int(pid) for task in tasks for pid in (task / "children").read_text().split()}
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux /proc")
+def test_joblib_sweep_is_checked_in_the_pool_that_then_runs_its_jobs(config_loader, tmp_path):
+    """The check runs in worker processes that the joblib launcher then runs the jobs in (joblib
+    hands back a pool started with the launcher's own settings): they start while checking."""
+    from hydra._internal.callbacks import Callbacks
+    from hydra.core.plugins import Plugins
+    from hydra.types import HydraContext
+
+    from icp_pipeline.__main__ import check_points, sweep_points
+
+    config = multirun_config(
+        config_loader, *FAST, "launcher=joblib", f"hydra.sweep.dir={tmp_path}", "humans=3,4"
+    )
+    points = sweep_points(config)
+    assert [problem for _, problem in check_points(config_loader, config, points)] == [None, None]
+    checkers = child_processes()  # the pool's workers (and loky's resource tracker)
+    launcher = Plugins.instance().instantiate_launcher(
+        hydra_context=HydraContext(config_loader=config_loader, callbacks=Callbacks()),
+        task_function=lambda cfg: os.getpid(),
+        config=config,
+    )
+    runs = launcher.launch(points, initial_job_idx=0)
+    assert {run.return_value for run in runs} <= checkers
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_the_sweeper_composes_no_checked_point_again_and_a_job_its_own(
+    config_loader, tmp_path, monkeypatch, launcher
+):
+    """Hydra's sweeper validates the checked points with the check's configs, composing none
+    of them again; a job still composes its own, also from a loader sent before validation."""
+    import pickle
+
+    from hydra._internal.config_loader_impl import ConfigLoaderImpl
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.types import HydraContext
+
+    from icp_pipeline.__main__ import ValidateSweep, sweep_points
+
+    config = multirun_config(
+        config_loader, *FAST, f"launcher={launcher}", f"hydra.sweep.dir={tmp_path}", "humans=3,4"
+    )
+    points = sweep_points(config)
+    ValidateSweep().on_multirun_start(config=config)
+    sent = pickle.dumps((config_loader, config))  # as a launcher sends them to a job
+    composed = []
+    compose = ConfigLoaderImpl.load_configuration
+
+    def load_configuration(self, *args, **kwargs):
+        composed.append(kwargs["overrides"])
+        return compose(self, *args, **kwargs)
+
+    monkeypatch.setattr(ConfigLoaderImpl, "load_configuration", load_configuration)
+    sweeper = BasicSweeper(max_batch_size=None)
+    sweeper.config, sweeper.hydra_context = config, HydraContext(config_loader, None)
+    sweeper.validate_batch_is_legal(points)  # what Hydra runs before launching the jobs
+    assert composed == []
+    assert "load_sweep_config" not in vars(config_loader)  # the loader's own method is back
+    for loader, master in ((config_loader, config), pickle.loads(sent)):
+        composed.clear()
+        assert loader.load_sweep_config(master, points[1]).humans == 4
+        assert len(composed) == 1  # a job composes its own configuration
