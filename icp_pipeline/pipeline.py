@@ -20,6 +20,7 @@ from icp_pipeline.eval.runner import EpisodeResult, result_metrics, run_episode
 from icp_pipeline.instantiate import Components
 from icp_pipeline.job import JobSpec, case_generators
 from icp_pipeline.jobdir import JobFolder, JobFolderError, expected_logs
+from icp_pipeline.predict.base import T_PRED
 from icp_pipeline.record.manifest import (
     case_provenance,
     check_versions,
@@ -35,7 +36,6 @@ STAGES = ("predict", "simulate", "predict_calibration", "quantile", "mpc", "orca
 # Decision fields copied into the steps table as they are.
 STEP_FIELDS = ("mpc_status", "iterations", "mpc_solves", "infeasible_solves", "cache_use",
                "cache_exhausted", "undersized")  # fmt: skip
-TAUS = 5  # the steps table's radius_tauJ and n_tauJ columns, J = 1..TAUS
 
 
 def steps_columns(result: EpisodeResult, case: int) -> dict[str, np.ndarray]:
@@ -54,13 +54,13 @@ def steps_columns(result: EpisodeResult, case: int) -> dict[str, np.ndarray]:
         min_dist = np.linalg.norm(offsets, axis=2).min(axis=1).astype(np.float64)
     else:
         min_dist = np.full(len(t), np.nan)
-    radii = np.full((len(t), TAUS), np.nan)  # (P, TAUS)
-    sizes = np.zeros((len(t), TAUS), dtype=np.int64)  # (P, TAUS)
+    radii = np.full((len(t), T_PRED), np.nan)  # (P, T_PRED)
+    sizes = np.zeros((len(t), T_PRED), dtype=np.int64)  # (P, T_PRED)
     for i, d in enumerate(decisions):
         if d.radii is not None:
-            radii[i] = d.radii[:TAUS]
+            radii[i] = d.radii[:T_PRED]
         if d.calibration_n is not None:
-            sizes[i] = d.calibration_n[:TAUS]
+            sizes[i] = d.calibration_n[:T_PRED]
     columns = {
         "case": np.full(len(t), case, dtype=np.int64),
         "t": t,
@@ -69,7 +69,7 @@ def steps_columns(result: EpisodeResult, case: int) -> dict[str, np.ndarray]:
         "vy": velocity[:, 1],
         "min_dist": min_dist,
     }
-    for j in range(TAUS):
+    for j in range(T_PRED):
         columns[f"radius_tau{j + 1}"] = radii[:, j]
         columns[f"n_tau{j + 1}"] = sizes[:, j]
     for stage in STAGES:

@@ -324,7 +324,8 @@ def distinct_windows(history: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray
     both arrays agree bit for bit. Returns first (U,) int64: the first window of each distinct
     input, in order; inverse (W,) int64: for every window, its input's position in ``first``
     (history[first][inverse] equals history). ICP's calibration copies differ only by goal
-    shifts, so windows that no shift has reached yet repeat across copies (~1 in 6 of them).
+    shifts, so windows that no shift has reached yet repeat across copies (21 % of ICP's
+    calibration windows, 27 % with ``windows: matched``; docs/results/speed.md).
     """
     n_windows = len(history)
     row, row_flags = math.prod(history.shape[1:]), math.prod(valid.shape[1:])
