@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -187,25 +187,32 @@ def _aci_radius(
         raise ValueError("delta must not be NaN")
     _check_scores(s)
     _check_saturation(saturation)
-    if saturation == "bound" and (bound is None or not float(bound) >= 0.0):
+    if saturation == "bound":
+        _check_bound(bound)
+    return _checked_radius(s, d, saturation, bound)
+
+
+def _check_bound(bound: float | None) -> None:
+    if bound is None or not float(bound) >= 0.0:
         raise ValueError(f"bound: saturation='bound' needs a finite bound >= 0, got {bound!r}")
+
+
+def _checked_radius(
+    s: NDArray[np.float64], d: float, saturation: str, bound: float | None
+) -> tuple[float, bool]:
+    """(radius, saturated) of :func:`aci_radius` for arguments already checked: scores (n,)."""
     n = int(s.shape[0])
-
-    def saturated() -> tuple[float, bool]:
-        if saturation == "inf":
-            return math.inf, True
-        if saturation == "bound":
-            return float(bound), True
-        return (float(s.max()) if n else 0.0), True
-
-    if d <= 0.0:
-        return saturated()
-    if d >= 1.0 or n == 0:
-        return 0.0, False
-    k = conformal_rank(n, d)
-    if k > n:
-        return saturated()
-    return float(np.partition(s, k - 1)[k - 1]), False
+    if not d <= 0.0:
+        if d >= 1.0 or n == 0:
+            return 0.0, False
+        k = conformal_rank(n, d)
+        if k <= n:
+            return float(np.partition(s, k - 1)[k - 1]), False
+    if saturation == "inf":
+        return math.inf, True
+    if saturation == "bound":
+        return float(bound), True
+    return (float(s.max()) if n else 0.0), True
 
 
 @dataclass(frozen=True, slots=True)
@@ -223,21 +230,37 @@ class AciState:
         Size of the set behind the last radii (the window plus any offline padding).
     saturated : ndarray of bool, shape (T_pred,), or None
         Where the last radii saturated (delta <= 0 or rank > n).
+    pools : tuple of T_pred ndarray, each shape (n,)
+        The window's scores of each tau joined (read-only, float64), checked once: built here
+        from ``window`` when not given; :func:`acp_step` passes them slid by one step, so that
+        a step does not join the whole window again.
     """
 
     delta: NDArray[np.float64]
     window: tuple[tuple[NDArray[np.float64], ...], ...] = ()
     used_n: NDArray[np.int64] | None = None
     saturated: NDArray[np.bool_] | None = None
+    pools: tuple[NDArray[np.float64], ...] = field(default=(), repr=False, compare=False)
 
     def __post_init__(self) -> None:
         d = _as_delta(self.delta)
+        t_pred = d.shape[0]
         object.__setattr__(self, "delta", _frozen(d))
+        if self.pools:  # slid by acp_step from a window it built and checked itself
+            if len(self.pools) != t_pred:
+                raise ValueError(f"pools must hold T_pred={t_pred} arrays, got {len(self.pools)}")
+            return
         for entry in self.window:
-            if len(entry) != d.shape[0]:
+            if len(entry) != t_pred:
                 raise ValueError(
-                    f"every window entry must hold T_pred={d.shape[0]} arrays, got {len(entry)}"
+                    f"every window entry must hold T_pred={t_pred} arrays, got {len(entry)}"
                 )
+        pools = []
+        for j in range(t_pred):
+            pool = np.concatenate([np.empty(0), *(entry[j] for entry in self.window)])
+            _check_scores(pool, what=f"window scores of tau={j + 1}")
+            pools.append(_frozen(pool))
+        object.__setattr__(self, "pools", tuple(pools))
 
     @classmethod
     def initial(cls, alpha: float, t_pred: int) -> AciState:
@@ -276,20 +299,14 @@ class AciState:
         Returns
         -------
         ndarray, shape (n,)
-            Concatenation over the window's steps (oldest first).
+            Concatenation over the window's steps (oldest first), read-only.
         """
-        parts = [entry[tau_index] for entry in self.window]
-        if not parts:
-            return np.empty(0, dtype=np.float64)
-        return np.concatenate(parts)
+        return self.pools[tau_index]
 
     @property
     def n(self) -> NDArray[np.int64]:
         """Calibration-set size per tau, shape (T_pred,)."""
-        counts = np.zeros(self.t_pred, dtype=np.int64)
-        for entry in self.window:
-            counts += np.fromiter((e.shape[0] for e in entry), dtype=np.int64, count=self.t_pred)
-        return counts
+        return np.array([pool.shape[0] for pool in self.pools], dtype=np.int64)
 
 
 def acp_step(
@@ -371,38 +388,66 @@ def acp_step(
     r_then = np.asarray(radii_then, dtype=np.float64)
     if r_then.shape != (t_pred,):
         raise ValueError(f"radii_then must have shape ({t_pred},), got {r_then.shape}")
-    scores: list[NDArray[np.float64]] = []
-    errors: list[NDArray[np.bool_]] = []
-    for j, raw in enumerate(new_scores_per_tau):
-        s = np.array(raw, dtype=np.float64)  # a copy, frozen below
-        if s.ndim != 1:
-            raise ValueError(f"scores for tau={j + 1} must have shape (n_tau,), got {s.shape}")
-        _check_scores(s, what=f"scores for tau={j + 1}")
-        if s.size and updating[j] and not (r_then[j] >= 0.0):  # rejects NaN and negatives
-            raise ValueError(
-                f"radii_then[{j}] (tau={j + 1}) must be a non-negative radius, got {r_then[j]!r}"
-            )
-        scores.append(_frozen(s))
-        errors.append(s > r_then[j] if updating[j] else np.zeros(0, dtype=np.bool_))
+    g_step, a = _check_gamma(gamma), _check_alpha(alpha)
+    _check_aggregation(aggregation)
     if int(n_min) != n_min or n_min < 0:
         raise ValueError(f"n_min must be an integer >= 0, got {n_min!r}")
     if offline is not None and len(offline) != t_pred:
         raise ValueError(f"offline must hold T_pred={t_pred} arrays, got {len(offline)}")
     _check_saturation(saturation)
-    if saturation == "bound" and (bounds is None or np.shape(bounds) != (t_pred,)):
-        raise ValueError(f"bounds: saturation='bound' needs shape ({t_pred},), got {bounds!r}")
-    delta = aci_update(state.delta, errors, gamma, alpha, aggregation)
-    new_window = (*state.window, tuple(scores))[-int(window) :]
+    bound_of: list[float | None] = [None] * t_pred
+    if saturation == "bound":
+        if bounds is None or np.shape(bounds) != (t_pred,):
+            raise ValueError(f"bounds: saturation='bound' needs shape ({t_pred},), got {bounds!r}")
+        bound_of = [float(b) for b in np.asarray(bounds)]
+        for b in bound_of:
+            _check_bound(b)
+    scores = [_frozen(np.array(raw, dtype=np.float64)) for raw in new_scores_per_tau]  # copies
+    for j, s in enumerate(scores):
+        if s.ndim != 1:
+            raise ValueError(f"scores for tau={j + 1} must have shape (n_tau,), got {s.shape}")
+    try:  # one check of every new score (the common case: all good); per tau to name a bad one
+        _check_scores(np.concatenate(scores))
+    except ValueError:
+        for j, s in enumerate(scores):
+            _check_scores(s, what=f"scores for tau={j + 1}")
+        raise
+    delta = np.array(state.delta)  # a copy: the state stays immutable
+    for j, s in enumerate(scores):
+        if s.size and updating[j]:
+            if not (r_then[j] >= 0.0):  # rejects NaN and negatives
+                raise ValueError(
+                    f"radii_then[{j}] (tau={j + 1}) must be a non-negative radius, "
+                    f"got {r_then[j]!r}"
+                )
+            # aci_update of the miss indicators 1[s > r], without converting them: their mean is
+            # exactly (number of misses) / n_tau, their max whether any score missed
+            misses = s > r_then[j]
+            g = np.count_nonzero(misses) / s.size if aggregation == "mean" else float(misses.any())
+            delta[j] += g_step * (a - g)
+    entries = (*state.window, tuple(scores))
+    dropped = entries[: max(0, len(entries) - int(window))]
     radii = np.empty(t_pred, dtype=np.float64)
     used_n = np.empty(t_pred, dtype=np.int64)
     saturated = np.empty(t_pred, dtype=np.bool_)
-    pool = AciState(delta=delta, window=new_window)
+    pools = []
     for j in range(t_pred):
-        online = pool.pooled(j)
-        if offline is not None and online.shape[0] < n_min:
-            online = np.concatenate([online, np.asarray(offline[j], dtype=np.float64)])
-        bound = None if bounds is None else float(np.asarray(bounds)[j])
-        radii[j], saturated[j] = _aci_radius(online, float(delta[j]), saturation, bound)
-        used_n[j] = online.shape[0]
-    new_state = AciState(delta=delta, window=new_window, used_n=used_n, saturated=saturated)
+        # slide the pooled window instead of joining its steps again: drop the oldest steps'
+        # scores from the front, append this step's (the same scores in the same order)
+        cut = sum(entry[j].shape[0] for entry in dropped)
+        pool = _frozen(np.concatenate((state.pools[j][cut:], scores[j])))
+        pools.append(pool)
+        if offline is not None and pool.shape[0] < n_min:
+            padding = np.asarray(offline[j], dtype=np.float64)
+            _check_scores(padding, what=f"offline scores for tau={j + 1}")
+            pool = np.concatenate((pool, padding))
+        radii[j], saturated[j] = _checked_radius(pool, float(delta[j]), saturation, bound_of[j])
+        used_n[j] = pool.shape[0]
+    new_state = AciState(
+        delta=delta,
+        window=entries[len(dropped) :],
+        used_n=used_n,
+        saturated=saturated,
+        pools=tuple(pools),
+    )
     return new_state, radii

@@ -94,9 +94,7 @@ class Acp(MpcMethod):
         super().reset(context)
         self.state: AciState | None = None
         self.offline: tuple[np.ndarray, ...] | None = None
-        # per past frame: predictions (N, T_pred, 2), human ids (N,), radii (T_pred,) and the
-        # calibration sizes (T_pred,) behind them
-        self.past: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.lagged: LaggedPredictions | None = None
 
     def offline_scores(self, observation: Observation, decision: Decision, predictions) -> None:
         """OffCP's calibration from the first frame: nominal MPC, then CS robot-blind episodes
@@ -129,20 +127,19 @@ class Acp(MpcMethod):
         t, t_pred = observation.t, predictions.shape[1]
         if self.state is None:
             self.state = AciState.initial(self.alpha, t_pred)
+            self.lagged = LaggedPredictions(predictions.shape[0], t_pred)
             if self.n_min > 0:
                 self.offline_scores(observation, decision, predictions)
         now, ids = observation.humans[t], observation.human_id[t]
-        scores, radii_then = [], np.full(t_pred, np.nan)
+        m = min(t, t_pred)  # the τ = 1..m whose prediction exists
+        made, made_ids, made_radii, made_n = self.lagged.due(t, m)
+        same = made_ids == ids  # (m, N): a human whose id changed is a different person
+        distance = np.linalg.norm(made - now, axis=-1)  # (m, N)
+        scores = [distance[j, same[j]] for j in range(m)] + [np.empty(0)] * (t_pred - m)
+        radii_then = np.full(t_pred, np.nan)
+        radii_then[:m] = made_radii
         update = np.ones(t_pred, dtype=bool)
-        for tau in range(1, t_pred + 1):
-            if t - tau < 0:
-                scores.append(np.empty(0))
-                continue
-            made, made_ids, made_radii, made_n = self.past[t - tau]
-            same = made_ids == ids  # a human whose id changed is a different person
-            scores.append(np.linalg.norm(made[same, tau - 1] - now[same], axis=-1))
-            radii_then[tau - 1] = made_radii[tau - 1]
-            update[tau - 1] = self.uncalibrated_update or made_n[tau - 1] > 0
+        update[:m] = self.uncalibrated_update | (made_n > 0)
         self.state, radii = acp_step(
             self.state,
             scores,
@@ -157,9 +154,43 @@ class Acp(MpcMethod):
             saturation=self.saturation,
             bounds=self.bound_speed * self.dt * np.arange(1, t_pred + 1),
         )
-        self.past.append((predictions, ids.copy(), radii, self.state.used_n))
+        self.lagged.push(t, predictions, ids, radii, self.state.used_n)
         decision.radii, decision.calibration_n = radii, self.state.used_n
         decision.undersized += int(self.state.saturated.sum())
 
     def plan(self, observation: Observation, decision: Decision) -> None:
         self.commit(self.solve(observation, decision, decision.predictions, decision.radii))
+
+
+class LaggedPredictions:
+    """What the last T_pred frames left for scoring: frame f's predictions (N, T_pred, 2), human
+    ids (N,), radii (T_pred,) and the calibration sizes behind them (T_pred,), in rings of T_pred
+    rows (frame f at row f mod T_pred), so that frame t gathers every τ's prediction made at
+    t − τ in one indexing rather than per τ."""
+
+    def __init__(self, n_humans: int, t_pred: int) -> None:
+        self.t_pred = t_pred
+        self.predictions = np.zeros((t_pred, n_humans, t_pred, 2))
+        self.ids = np.zeros((t_pred, n_humans), dtype=np.int64)
+        self.radii = np.zeros((t_pred, t_pred))
+        self.n = np.zeros((t_pred, t_pred), dtype=np.int64)
+
+    def push(self, t: int, predictions, ids, radii, n) -> None:
+        """Keep frame t's predictions (N, T_pred, 2), ids (N,), radii (T_pred,), sizes (T_pred,)."""
+        row = t % self.t_pred
+        self.predictions[row] = predictions
+        self.ids[row] = ids
+        self.radii[row] = radii
+        self.n[row] = n
+
+    def due(self, t: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For τ = 1..m (m <= min(t, T_pred)), what frame t − τ made for frame t: the τ-step
+        predictions (m, N, 2), the ids (m, N), the τ radii (m,) and their sizes (m,)."""
+        taus = np.arange(1, m + 1)
+        rows = (t - taus) % self.t_pred
+        return (
+            self.predictions[rows, :, taus - 1],
+            self.ids[rows],
+            self.radii[rows, taus - 1],
+            self.n[rows, taus - 1],
+        )

@@ -338,3 +338,38 @@ def test_matched_uses_simulated_windows_once_the_history_is_full(planner):
     sizes = [d.calibration_n[0] for d in result.decisions[:8]]
     assert sizes[:4] == [2 * 4] * 4  # t = 0..3: one anchored window per copy and human
     assert all(n > 2 * 4 for n in sizes[4:])  # t >= 4: the simulated windows
+
+
+def test_acp_scores_every_lagged_prediction_as_defined(planner):
+    """Replaying an ACP episode from its decisions with SPEC §6's per-τ scoring (the τ-step
+    prediction made at t − τ against frame t, humans whose id is unchanged) gives the same radii
+    and calibration sizes, bit for bit, at every frame; the crowd's end-goal changes give humans
+    new ids during the episode."""
+    from icp_pipeline.conformal.adaptive import AciState, acp_step
+    from icp_pipeline.sim.config import GoalDynamics
+
+    method = Acp(ConstantVelocity(), planner, es="pse", dt=DT)
+    result = run_episode(
+        circle_crossing(8, case_rng(11, 3)),
+        method,
+        CrowdConfig(goals=GoalDynamics(end_goal_changes=True, circle_radius=2.0)),
+        method_rng=np.random.default_rng(3),
+        crowd_rng=np.random.default_rng(4),
+    )
+    assert len(np.unique(result.human_id)) > 8  # some human's id changed
+    d = result.decisions
+    state = AciState.initial(method.alpha, 5)
+    for t in range(len(d)):
+        scores, radii_then = [], np.full(5, np.nan)
+        for tau in range(1, 6):
+            if t < tau:
+                scores.append(np.empty(0))
+                continue
+            same = result.human_id[t - tau] == result.human_id[t]
+            made = d[t - tau].predictions[same, tau - 1]
+            scores.append(np.linalg.norm(made - result.humans[t][same], axis=-1))
+            radii_then[tau - 1] = d[t - tau].radii[tau - 1]
+        state, radii = acp_step(state, scores, radii_then, method.gamma, method.alpha, "mean",
+                                offline=method.offline, n_min=method.n_min)  # fmt: skip
+        assert radii.tobytes() == d[t].radii.tobytes(), t
+        assert np.array_equal(state.used_n, d[t].calibration_n), t

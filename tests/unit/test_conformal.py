@@ -368,3 +368,30 @@ def test_acp_step_without_update_keeps_delta_but_fills_the_window():
     np.testing.assert_array_equal(new.n, [2, 1])
     with pytest.raises(ValueError, match="update"):
         acp_step(state, scores, [0.0, 0.0], gamma=0.5, alpha=0.1, update=[True])
+
+
+def test_acp_step_equals_its_definition_bit_for_bit(rng) -> None:
+    """acp_step (delta from miss counts, a window pool slid step by step) gives the same floats
+    as its definition: aci_update of the miss indicators, then aci_radius of the window's
+    steps joined again (padded while short), over windows that fill, slide and shrink."""
+    offline = [rng.random(40) for _ in range(3)]
+    # gamma = 1: the aggregated miss rate's last bit reaches delta
+    for aggregation, gamma in (("mean", 0.05), ("mean", 1.0), ("max", 0.01)):
+        state, radii = AciState.initial(0.1, 3), np.full(3, 0.15)
+        for step, window in enumerate([4] * 30 + [2] * 4):
+            scores = [rng.random(rng.integers(0, 12)) * 0.3 for _ in range(3)]
+            update = rng.random(3) < 0.8
+            new, new_radii = acp_step(state, scores, radii, gamma, 0.1, aggregation, window,
+                                      update, offline=offline, n_min=10)  # fmt: skip
+            errors = [s > r if u else s[:0] for s, r, u in zip(scores, radii, update, strict=True)]
+            delta = aci_update(state.delta, errors, gamma, 0.1, aggregation)
+            assert new.delta.tobytes() == delta.tobytes(), step
+            joined = (*state.window, tuple(scores))[-window:]
+            for j in range(3):
+                pool = np.concatenate([np.empty(0), *(entry[j] for entry in joined)])
+                assert new.pooled(j).tobytes() == pool.tobytes(), (step, j)
+                if pool.size < 10:
+                    pool = np.concatenate([pool, offline[j]])
+                assert new_radii[j] == aci_radius(pool, delta[j]), (step, j)
+                assert new.used_n[j] == pool.size
+            state, radii = new, new_radii
