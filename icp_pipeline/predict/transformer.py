@@ -37,6 +37,7 @@ from numba.extending import intrinsic
 from torch import nn
 
 from icp_pipeline.predict.base import T_OBS, T_PRED, TIME_STEP, check_input
+from icp_pipeline.predict.compiled import CompiledInference
 from icp_pipeline.predict.cv import extrapolation
 from icp_pipeline.predict.pair_kernels import SEEN as _SEEN
 from icp_pipeline.predict.pair_kernels import attend_kernel, pair_features_kernel
@@ -50,6 +51,9 @@ _HORIZON = 5.0  # s, ORCA's time horizon, for the closest-approach feature
 _LENGTH = 4.0  # m (and s): the unit of positions and times inside the model
 _LOGIT_BOUND = 30.0
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
+# Batches up to this size go through ``CompiledInference`` (same floats): 1 scene of 11 agents
+# 0.08 against 0.18 ms warm, even at 4 scenes, slower from about 6.
+COMPILED_MAX_BATCH = 4
 
 
 @dataclass(frozen=True)
@@ -490,6 +494,7 @@ class TransformerPredictor:
 
     def __init__(self, model: InteractionTransformer, retain_memory: bool = True) -> None:
         self.model = model.eval()
+        self.compiled = CompiledInference(self.model, _HORIZON / _LENGTH, _LOGIT_BOUND)
         if retain_memory:
             retain_freed_memory()
 
@@ -537,6 +542,8 @@ class TransformerPredictor:
             inputs, cv = model_input(*check_input(history, valid))
         if cv.shape[1] == 0:
             return cv
+        if len(cv) <= COMPILED_MAX_BATCH and self.compiled.agrees(inputs, cv):
+            return self.compiled.predict(inputs, cv)
         return cv + self.model.infer(inputs).numpy().astype(np.float64)
 
 
