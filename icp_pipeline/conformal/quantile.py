@@ -21,6 +21,7 @@ from fractions import Fraction
 from typing import Literal
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
@@ -154,11 +155,14 @@ def conformal_rank(n: int, alpha: float) -> int:
     """
     if isinstance(n, bool) or int(n) != n or n < 0:
         raise ValueError(f"n must be a non-negative integer, got {n!r}")
-    a = _check_alpha(alpha)
+    return _rank(int(n), *_coverage_ratio(_check_alpha(alpha)))
+
+
+def _rank(n: int, p: int, q: int) -> int:
+    """``conformal_rank`` of checked arguments, 1 - alpha = p/q (``_coverage_ratio``)."""
     # ceil((n + 1)·p/q - 1/T) = ceil(((n + 1)·p·T - q) / (q·T)) in integers, exactly the rational
-    # arithmetic above (1 - alpha = p/q, _RANK_TOL = 1/T)
-    p, q = _coverage_ratio(a)
-    numerator = (int(n) + 1) * p * _TOL_DEN - q
+    # arithmetic above (_RANK_TOL = 1/T)
+    numerator = (n + 1) * p * _TOL_DEN - q
     return max(1, -(-numerator // (q * _TOL_DEN)))
 
 
@@ -259,39 +263,122 @@ def radii_per_step(
     """
     a = _check_alpha(alpha)
     _check_undersized(undersized)
-    columns: list[NDArray[np.float64]]
+    pooled, ns = _pooled_per_step(scores, valid)
+    if not ns:
+        raise ValueError("scores must cover at least one prediction step (T_pred >= 1)")
+    p, q = _coverage_ratio(a)
+    counts = np.array([ns, [_rank(n, p, q) for n in ns]], dtype=np.int64)  # n, rank per tau
+    radii = np.empty(len(ns), dtype=np.float64)
+    flags = np.empty(len(ns), dtype=np.bool_)
+    if not (min(ns) > 0 and _radii_kernel(pooled, counts, undersized == "max", radii, flags)):
+        _raise_first_invalid(pooled, ns)
+    return StepRadii(radii=radii, n=counts[0], rank=counts[1], undersized=flags)
+
+
+def _pooled_per_step(
+    scores: ArrayLike | Sequence[ArrayLike], valid: ArrayLike | None
+) -> tuple[NDArray[np.float64], list[int]]:
+    """The valid scores of ``radii_per_step`` in a new array, tau after tau: pooled (sum of
+    n_tau,), and the number n_tau of each tau's scores (T_pred ints); shape errors raised here."""
     if isinstance(scores, np.ndarray) and scores.ndim == 2 or valid is not None:
         s = np.asarray(scores, dtype=np.float64)
         if s.ndim != 2:
             raise ValueError(f"scores must have shape (n, T_pred), got shape {s.shape}")
         if valid is None:
-            columns = [s[:, j] for j in range(s.shape[1])]
-        else:
-            m = np.asarray(valid)
-            if m.shape != s.shape or m.dtype != np.bool_:
-                raise ValueError(
-                    f"valid must be a bool array of shape {s.shape}, got {m.dtype} {m.shape}"
-                )
-            columns = [s[m[:, j], j] for j in range(s.shape[1])]
-    else:
-        columns = [np.asarray(c, dtype=np.float64) for c in scores]
-        for j, c in enumerate(columns):
-            if c.ndim != 1:
-                raise ValueError(f"scores for tau={j + 1} must have shape (n_tau,), got {c.shape}")
-    t_pred = len(columns)
-    if t_pred == 0:
-        raise ValueError("scores must cover at least one prediction step (T_pred >= 1)")
-    radii = np.empty(t_pred, dtype=np.float64)
-    ns = np.empty(t_pred, dtype=np.int64)
-    ranks = np.empty(t_pred, dtype=np.int64)
-    flags = np.empty(t_pred, dtype=np.bool_)
-    # one check of every score first (the common case: all good); per tau only to name the bad one
-    pooled = np.concatenate(columns) if t_pred > 1 else columns[0]
-    checked = pooled.size > 0 and bool(np.isfinite(pooled).all()) and pooled.min() >= 0.0
+            return s.T.flatten(), [s.shape[0]] * s.shape[1]
+        m = np.asarray(valid)
+        if m.shape != s.shape or m.dtype != np.bool_:
+            raise ValueError(
+                f"valid must be a bool array of shape {s.shape}, got {m.dtype} {m.shape}"
+            )
+        return s.T[m.T], m.sum(axis=0).tolist()
+    columns = [np.asarray(c, dtype=np.float64) for c in scores]
     for j, c in enumerate(columns):
+        if c.ndim != 1:
+            raise ValueError(f"scores for tau={j + 1} must have shape (n_tau,), got {c.shape}")
+    return (np.concatenate(columns) if columns else np.empty(0)), [c.shape[0] for c in columns]
+
+
+def _raise_first_invalid(pooled: NDArray[np.float64], ns: list[int]) -> None:
+    """Raise the error of the first tau (1-based) with no score or an invalid one, given that
+    one has (pooled (sum of n_tau,) tau after tau as ``_pooled_per_step`` returns it)."""
+    for j, c in enumerate(np.split(pooled, np.cumsum(ns)[:-1])):
         if c.shape[0] == 0:
             raise EmptyCalibrationError(f"no valid calibration score for tau={j + 1} (n = 0)")
-        if not checked:
-            _check_scores(c, what=f"scores for tau={j + 1}")
-        radii[j], ns[j], ranks[j], flags[j] = _radius_from_valid(c, a, undersized)
-    return StepRadii(radii=radii, n=ns, rank=ranks, undersized=flags)
+        _check_scores(c, what=f"scores for tau={j + 1}")
+
+
+@njit(cache=True)
+def _radii_kernel(pooled, counts, undersized_max, radii, undersized):
+    """The radii of ``radii_per_step`` in one compiled pass (its per-tau numpy calls, each a
+    cold code path after the predictor's forward pass, cost more than the selections).
+
+    pooled (sum of n_tau,) scores tau after tau, reordered in place; counts (2, T_pred) int64:
+    n_tau (>= 1) and the rank k_tau. Fills radii (T_pred,) with the k_tau-th smallest score, or
+    where k_tau > n_tau (undersized (T_pred,) bool) the largest score (``undersized_max``) or
+    +inf. Returns False, with nothing filled or reordered, when a score is not finite and
+    non-negative.
+    """
+    ok = True
+    for i in range(pooled.shape[0]):
+        x = pooled[i]
+        ok &= (x >= 0.0) & (x < np.inf)  # branch-free; NaN fails both
+    if not ok:
+        return False
+    lo = 0
+    for j in range(counts.shape[1]):
+        n, k = counts[0, j], counts[1, j]
+        column = pooled[lo : lo + n]
+        undersized[j] = k > n
+        if k <= n:
+            radii[j] = _select(column, k - 1)
+        elif undersized_max:
+            radii[j] = column.max()
+        else:
+            radii[j] = np.inf
+        lo += n
+    return True
+
+
+_SELECT_ROUNDS = 64  # random orders of a million scores take 25 rounds on average, at most 33 seen
+
+
+@njit(cache=True)
+def _select(a, k):
+    """The k-th smallest (0-based) of a (n,) finite values, reordering a in place.
+
+    Quickselect on the median of three; each round moves the values below the pivot to the front
+    without branching on them (random scores made a branching partition ~3x slower), and only a
+    round that moved none also gathers the values equal to the pivot, so ties end the search.
+    After _SELECT_ROUNDS rounds (an order that defeats the pivots) the rest is sorted instead.
+    """
+    lo, hi = 0, a.shape[0]  # the k-th smallest lies in a[lo:hi]
+    for _ in range(_SELECT_ROUNDS):
+        if hi - lo <= 1:
+            return a[lo]
+        x, y, z = a[lo], a[(lo + hi) // 2], a[hi - 1]
+        pivot = max(min(x, y), min(max(x, y), z))
+        below = _to_front(a, lo, hi, pivot, False)
+        if k < below:
+            hi = below
+        elif below > lo:
+            lo = below
+        else:  # the pivot is the least value of a[lo:hi]
+            upto = _to_front(a, lo, hi, pivot, True)
+            if k < upto:
+                return pivot
+            lo = upto
+    return np.sort(a[lo:hi])[k - lo]
+
+
+@njit(cache=True)
+def _to_front(a, lo, hi, pivot, inclusive):
+    """Move the values of a[lo:hi] below pivot (or equal to it when ``inclusive``) to its front;
+    returns the end of that front part."""
+    store = lo
+    for i in range(lo, hi):
+        v = a[i]
+        a[i] = a[store]
+        a[store] = v
+        store += (v <= pivot) if inclusive else (v < pivot)
+    return store
