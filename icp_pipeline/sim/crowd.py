@@ -100,15 +100,23 @@ _DOUBLE_SCALE = 1.0 / 9007199254740992.0  # 2**-53: numpy's next_double from a 6
 
 
 @njit(cache=True)
-def _parse_goal_draws(raw, has32, buf32, bsz, n, s, k, e, goal_shifts, end_goal_changes,
-                      shift_range, n_shifts, draws, shift_candidates, phi, noise_u):  # fmt: skip
+def _parse_goal_draws(raw, has32, buf32, s, k, e, goal_shifts, end_goal_changes, shift_range,
+                      human_pos, human_goal, shift_threshold, shift_pending, shift_candidates,
+                      phi, noise_u):  # fmt: skip
     """Replay, from raw 64-bit outputs of a PCG64 generator, the calls ``_draw_goal_dynamics``
     makes episode after episode: ``integers(1, s + 1, n)`` (Lemire's bounded 32-bit draws,
     low half of a 64-bit output first, the high half kept in the generator for the next 32-bit
     draw), ``random((n, s))``, ``uniform(-r, r, (n, s, k, 2))`` and for end-goal changes
     ``uniform(0, 2π, (n, e, k))``, ``uniform(-1, 1, (n, e, k, 2))`` (doubles: (x >> 11)·2⁻⁵³,
-    uniform = low + (high - low)·double). Returns (raw outputs used, has32, buf32), used = -1
-    when a bounded draw would have been rejected (the caller then draws the slow way)."""
+    uniform = low + (high - low)·double). Goal shifts fill the pools as ``_draw_goal_dynamics``
+    does: shift_threshold, shift_pending (B, N, S) from the draws and d0 = |goal - pos| of
+    human_pos, human_goal (B, N, 2), and shift_candidates (B, N, S, K, 2); end-goal changes
+    fill phi (B, N, E, K) and noise_u (B, N, E, K, 2), the caller's to turn into goals. Returns
+    (raw outputs used, has32, buf32), used = -1 when a bounded draw would have been rejected
+    (the pools are then partly filled; the caller draws them again the slow way)."""
+    bsz, n = human_pos.shape[:2]
+    n_shifts = np.empty(n, dtype=np.int64)  # one episode's draws
+    draws = np.empty((n, s))
     used = 0
     rng_excl = np.uint64(s)
     span = 2.0 * shift_range
@@ -118,7 +126,7 @@ def _parse_goal_draws(raw, has32, buf32, bsz, n, s, k, e, goal_shifts, end_goal_
         if goal_shifts:
             for i in range(n):
                 if s == 1:
-                    n_shifts[b, i] = 1  # integers(1, 2): no draw
+                    n_shifts[i] = 1  # integers(1, 2): no draw
                     continue
                 if has32:
                     r32 = np.uint64(buf32)
@@ -135,11 +143,13 @@ def _parse_goal_draws(raw, has32, buf32, bsz, n, s, k, e, goal_shifts, end_goal_
                     threshold = (np.uint64(0xFFFFFFFF) - (rng_excl - np.uint64(1))) % rng_excl
                     if leftover < threshold:
                         return -1, has32, buf32
-                n_shifts[b, i] = 1 + np.int64(m >> np.uint64(32))
+                n_shifts[i] = 1 + np.int64(m >> np.uint64(32))
             for i in range(n):
                 for j in range(s):
-                    draws[b, i, j] = np.float64(raw[used] >> np.uint64(11)) * _DOUBLE_SCALE
+                    draws[i, j] = np.float64(raw[used] >> np.uint64(11)) * _DOUBLE_SCALE
                     used += 1
+            _shift_thresholds(human_pos[b], human_goal[b], n_shifts, draws,
+                              shift_threshold[b], shift_pending[b])  # fmt: skip
             for i in range(n):
                 for j in range(s):
                     for c in range(k):
@@ -164,6 +174,30 @@ def _parse_goal_draws(raw, has32, buf32, bsz, n, s, k, e, goal_shifts, end_goal_
     return used, has32, buf32
 
 
+@njit(cache=True)
+def _shift_thresholds(human_pos, human_goal, n_shifts, draws, threshold, pending):
+    """One episode's goal-shift thresholds as ``_draw_goal_dynamics`` computes them: human i's
+    first n_shifts[i] draws (draws (N, S)) sorted largest first, times d0 = |goal - pos|
+    (x² + y², then the root, as np.linalg.norm), the unused slots 0 and not pending.
+    human_pos, human_goal (N, 2); fills threshold (N, S) and pending (N, S) bool."""
+    s = draws.shape[1]
+    for i in range(human_pos.shape[0]):
+        dx = human_goal[i, 0] - human_pos[i, 0]
+        dy = human_goal[i, 1] - human_pos[i, 1]
+        d0 = np.sqrt(dx * dx + dy * dy)
+        m = n_shifts[i]
+        for j in range(s):  # insertion sort, largest first, of the m used draws (S is small)
+            v = draws[i, j] if j < m else 0.0
+            at = j
+            while at > 0 and threshold[i, at - 1] < v:
+                threshold[i, at] = threshold[i, at - 1]
+                at -= 1
+            threshold[i, at] = v
+            pending[i, j] = j < m
+        for j in range(s):
+            threshold[i, j] *= d0
+
+
 def _draw_goal_dynamics_batch(arrays: dict, config: GoalDynamics, rng: np.random.Generator):
     """Every episode's goal-dynamics pools, the same values (bit for bit) and the same generator
     state afterwards as ``_draw_goal_dynamics`` episode after episode, drawn at once from a
@@ -184,14 +218,13 @@ def _draw_goal_dynamics_batch(arrays: dict, config: GoalDynamics, rng: np.random
         per_episode += n * e * k * 3
     # at most this many 64-bit outputs (fewer when a buffered 32-bit half is used)
     raw = bitgen.random_raw(bsz * per_episode + 1)
-    n_shifts = np.zeros((bsz, n), dtype=np.int64)
-    draws = np.zeros((bsz, n, s))
-    phi = np.zeros((bsz, n, e, k))
-    noise_u = np.zeros((bsz, n, e, k, 2))
+    ends = (bsz, n, e, k) if config.end_goal_changes else (0, 0, 0, 0)  # unused when off
+    phi, noise_u = np.empty(ends), np.empty((*ends, 2))
     used, has32, buf32 = _parse_goal_draws(
-        raw, bool(state["has_uint32"]), np.uint64(state["uinteger"]), bsz, n, s, k, e,
+        raw, bool(state["has_uint32"]), np.uint64(state["uinteger"]), s, k, e,
         bool(config.goal_shifts), bool(config.end_goal_changes), float(config.shift_range),
-        n_shifts, draws, arrays["shift_candidates"], phi, noise_u,
+        arrays["human_pos"], arrays["human_goal"], arrays["shift_threshold"],
+        arrays["shift_pending"], arrays["shift_candidates"], phi, noise_u,
     )  # fmt: skip
     if used < 0:  # a rejected bounded draw: replay the slow way from the saved state
         bitgen.state = state
@@ -203,13 +236,7 @@ def _draw_goal_dynamics_batch(arrays: dict, config: GoalDynamics, rng: np.random
     after = bitgen.state
     after["has_uint32"], after["uinteger"] = int(has32), int(buf32)
     bitgen.state = after
-    if config.goal_shifts:
-        d0 = np.linalg.norm(arrays["human_goal"] - arrays["human_pos"], axis=2)
-        slots = np.arange(s)[None, None, :] < n_shifts[:, :, None]
-        draws = np.where(slots, draws, 0.0)
-        arrays["shift_threshold"][...] = -np.sort(-draws, axis=2) * d0[:, :, None]
-        arrays["shift_pending"][...] = slots
-    if config.end_goal_changes:
+    if config.end_goal_changes:  # here: numba's cos and sin may differ from numpy's in the last bit
         noise = config.noise_per_v_pref * arrays["v_pref"][:, :, None, None, None]
         ring = config.circle_radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
         arrays["goal_candidates"][...] = ring + noise_u * noise
