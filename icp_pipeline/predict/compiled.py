@@ -42,13 +42,15 @@ log = logging.getLogger(__name__)
 
 
 @intrinsic
-def _fmaf(typingctx, a, b, c):
-    """a·b + c in float32 rounded once (LLVM's fma)."""
-    sig = types.float32(types.float32, types.float32, types.float32)
+def fma(typingctx, a, b, c):
+    """a·b + c rounded once (LLVM's fma), in the float type of its three arguments (the same)."""
+    if not (isinstance(a, types.Float) and a == b == c):
+        return None
+    sig = a(a, b, c)
 
     def codegen(context, builder, signature, args):
-        f = ir.FloatType()
-        fn = builder.module.declare_intrinsic("llvm.fma", [f], ir.FunctionType(f, [f, f, f]))
+        kind = context.get_value_type(signature.return_type)
+        fn = builder.module.declare_intrinsic("llvm.fma", [kind], ir.FunctionType(kind, [kind] * 3))
         return builder.call(fn, args)
 
     return sig, codegen
@@ -59,7 +61,7 @@ def _accumulate(row, w, source, fused):
     """row += w · source (n,), each term with a fused multiply-add or rounded first."""
     if fused:
         for c in range(row.shape[0]):
-            row[c] = _fmaf(w, source[c], row[c])
+            row[c] = fma(w, source[c], row[c])
     else:
         for c in range(row.shape[0]):
             row[c] = row[c] + w * source[c]
@@ -72,7 +74,7 @@ def _dense_row(x, wt, out):
     for k in range(x.shape[0]):
         xk = x[k]
         for j in range(out.shape[0]):
-            out[j] = _fmaf(xk, wt[k, j], out[j])
+            out[j] = fma(xk, wt[k, j], out[j])
 
 
 @njit(cache=True)
@@ -99,7 +101,7 @@ def _left_matmul(weight, x, out, relu):
             w = weight[m, k]
             xk = x[k]
             for p in range(row.shape[0]):
-                row[p] = _fmaf(w, xk[p], row[p])
+                row[p] = fma(w, xk[p], row[p])
         if relu:
             for p in range(row.shape[0]):
                 if row[p] <= 0.0:
@@ -204,21 +206,21 @@ def _layer_norm(x, gamma, beta, eps, out):
             for lane in range(lanes):
                 value = row[j * lanes + lane]
                 delta = value - m1[lane]
-                m1[lane] = _fmaf(weight, delta, m1[lane])
-                m2[lane] = _fmaf(delta, value - m1[lane], m2[lane])
+                m1[lane] = fma(weight, delta, m1[lane])
+                m2[lane] = fma(delta, value - m1[lane], m2[lane])
         count, mean, m2_sum = 0, np.float32(0.0), np.float32(0.0)
         for lane in range(lanes):  # ATen's AddMoments, lane after lane
             total = count + n_steps
             weight = np.float32(n_steps) / np.float32(total)
             delta = (np.float32(0.0) + m1[lane]) - mean
-            mean = _fmaf(weight, delta, mean)
-            m2_sum = m2_sum + _fmaf(
+            mean = fma(weight, delta, mean)
+            m2_sum = m2_sum + fma(
                 delta * delta * weight, np.float32(count), np.float32(0.0) + m2[lane]
             )
             count = total
         rstd = np.float32(1.0) / np.sqrt(m2_sum / np.float32(row.shape[0]) + eps)
         for j in range(row.shape[0]):
-            out[r, j] = _fmaf((row[j] - mean) * rstd, gamma[j], beta[j])
+            out[r, j] = fma((row[j] - mean) * rstd, gamma[j], beta[j])
 
 
 @njit(cache=True)
@@ -242,7 +244,7 @@ def _decode(normed, decoder, heading, cv, out):
                 if t == 0:
                     re, im = ar * hr - ai * hi, ar * hi + ai * hr
                 else:
-                    re, im = _fmaf(ar, hr, -(ai * hi)), _fmaf(ar, hi, ai * hr)
+                    re, im = fma(ar, hr, -(ai * hi)), fma(ar, hi, ai * hr)
                 out[b, i, t, 0] = cv[b, i, t, 0] + np.float64(re)
                 out[b, i, t, 1] = cv[b, i, t, 1] + np.float64(im)
 

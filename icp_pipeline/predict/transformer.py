@@ -30,14 +30,11 @@ from typing import NamedTuple
 
 import numpy as np
 import torch
-from llvmlite import ir
 from numba import njit
-from numba.core import types
-from numba.extending import intrinsic
 from torch import nn
 
 from icp_pipeline.predict.base import T_OBS, T_PRED, TIME_STEP, check_input
-from icp_pipeline.predict.compiled import CompiledInference
+from icp_pipeline.predict.compiled import CompiledInference, fma
 from icp_pipeline.predict.cv import extrapolation
 from icp_pipeline.predict.pair_kernels import SEEN as _SEEN
 from icp_pipeline.predict.pair_kernels import attend_kernel, pair_features_kernel
@@ -131,23 +128,10 @@ def _model_input(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np
     return inputs, cv, finite
 
 
-@intrinsic
-def _fma(typingctx, a, b, c):
-    """a·b + c rounded once (LLVM's fma: the instruction where there is one, exact otherwise)."""
-    sig = types.float64(types.float64, types.float64, types.float64)
-
-    def codegen(context, builder, signature, args):
-        d = ir.DoubleType()
-        fn = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
-        return builder.call(fn, args)
-
-    return sig, codegen
-
-
 @njit(cache=True, inline="always")
 def _complex_mul(ar, ai, br, bi):
     """(ar + i·ai)(br + i·bi) as numpy's SIMD loop computes it (fused multiply-adds)."""
-    return _fma(ar, br, -(ai * bi)), _fma(ar, bi, ai * br)
+    return fma(ar, br, -(ai * bi)), fma(ar, bi, ai * br)
 
 
 @njit(cache=True, inline="always")
@@ -156,7 +140,7 @@ def _complex_abs(re, im):
     re, im = abs(re), abs(im)
     larger, smaller = max(re, im), min(re, im)
     ratio = smaller / larger if larger != 0.0 and smaller != np.inf else 0.0
-    return np.sqrt(_fma(ratio, ratio, 1.0)) * larger
+    return np.sqrt(fma(ratio, ratio, 1.0)) * larger
 
 
 @njit(cache=True)
