@@ -202,8 +202,28 @@ def hoist_multirun_flag(argv: list[str]) -> list[str]:
     return [argv[0], *flags, *(a for a in argv[1:] if a not in ("-m", "--multirun"))]
 
 
+OUTPUT_DIR_KEYS = ("hydra.run.dir", "hydra.sweep.dir")
+
+
+def check_output_dirs(argv: list[str]) -> None:
+    """Refuse (exit 2) an override of ``OUTPUT_DIR_KEYS`` naming a path that is, or lies
+    under, something other than a folder: Hydra would stop with a traceback creating it."""
+    for arg in argv[1:]:
+        key, sep, value = arg.partition("=")
+        if sep and key.lstrip("+~") in OUTPUT_DIR_KEYS and value:
+            path = Path(value).expanduser()
+            blocking = next(
+                (p for p in (path, *path.parents) if p.exists() and not p.is_dir()), None
+            )
+            if blocking is not None:
+                refuse(
+                    ConfigError(key.lstrip("+~"), value, f"must be a folder, {blocking} is a file")
+                )
+
+
 def cli() -> None:
     sys.argv = hoist_multirun_flag(sys.argv)
+    check_output_dirs(sys.argv)
     exit_without_final_collection()
     main()
 

@@ -95,6 +95,20 @@ def test_refused_job_leaves_no_folder_and_never_blocks_the_corrected_command(tmp
     assert len(pd.read_parquet(runs / "job" / "cases.parquet")) == 1
 
 
+@pytest.mark.parametrize("key", ["hydra.run.dir", "hydra.sweep.dir"])
+def test_an_output_folder_that_is_a_file_is_refused_naming_the_key(tmp_path, key):
+    """A run or sweep folder that is (or lies under) a file: exit 2 naming the key and the file,
+    no traceback, the file untouched."""
+    blocking = tmp_path / "notes.txt"
+    blocking.write_text("keep me")
+    for folder in (blocking, blocking / "job"):
+        out = cli(*FAST, f"{key}={folder}", *(["-m", "humans=3"] if "sweep" in key else []))
+        assert out.returncode == 2, out.stderr
+        assert key in out.stderr and str(blocking) in out.stderr, out.stderr
+        assert "Traceback" not in out.stderr + out.stdout
+    assert blocking.read_text() == "keep me"
+
+
 @pytest.mark.parametrize("launcher", ["basic", "joblib", "submitit_local"])
 def test_a_sweep_with_one_bad_point_computes_nothing(tmp_path, launcher):
     """Whichever launcher runs the jobs (the joblib launcher's pool checks the points), a bad
