@@ -62,6 +62,8 @@ def stamp(results: Path, runs: Path) -> list[Path]:
             continue
         text = md.read_text(encoding="utf-8").rstrip("\n").split("\n")
         text = [t for t in text if not t.startswith(STAMP_PREFIX)]
+        while text and not text[-1].strip():  # the blank line before an earlier stamp
+            text.pop()
         md.write_text("\n".join([*text, "", line]) + "\n", encoding="utf-8")
         stamped.append(md)
     rows = ["# Provenance of the generated results", "", line, "",

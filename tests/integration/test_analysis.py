@@ -397,3 +397,22 @@ def test_command_line_mistakes_are_refused_before_anything_is_written(sweep, tmp
     assert out.returncode == 2 and "--out" in out.stderr and str(report) in out.stderr
     assert "Traceback" not in out.stderr and out.stdout == ""
     assert report.read_text() == "an earlier report\n"
+
+
+def test_stamping_again_replaces_the_stamp_and_nothing_else(tmp_path):
+    """A generated Markdown file stamped twice is the file stamped once: one blank line, then
+    the stamp, whatever blank lines stood before the old one."""
+    from icp_pipeline.analysis.stamp import STAMP_PREFIX, stamp
+
+    results, runs = tmp_path / "results", tmp_path / "runs"
+    results.mkdir()
+    runs.mkdir()
+    page = results / "table.md"
+    page.write_text(f"# Table\n\n| a |\n\n\n\n{STAMP_PREFIX}commit old -->\n", encoding="utf-8")
+    stamp(results, runs)
+    once = page.read_text(encoding="utf-8")
+    stamp(results, runs)
+    assert page.read_text(encoding="utf-8") == once
+    body, last = once.rstrip("\n").rsplit("\n", 1)
+    assert last.startswith(STAMP_PREFIX) and "old" not in last
+    assert body == "# Table\n\n| a |\n"
