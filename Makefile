@@ -35,7 +35,7 @@ bench: $(STAMP)
 # Every generated file of docs/results rebuilt from scratch (fresh runs under RESULTS_RUNS),
 # then stamped with the commit and the seeds (docs/results/PROVENANCE.md). README.md is
 # hand-written and kept; beyond.md is rebuilt by analysis/beyond.py from the runs its header
-# names (its tuning runs are exploratory). About 20 min on a quiet 2-core machine.
+# names (its tuning runs are exploratory). About 13 min on a quiet 2-core machine.
 RESULTS_RUNS ?= runs/results
 WINDOWS = record=none launcher=joblib cases=100 predictor=transformer,cv simulator=orca,social_force \
 	hydra.sweep.dir=$(RESULTS_RUNS)/windows
