@@ -471,10 +471,11 @@ def retain_freed_memory() -> None:
 
 
 class TransformerPredictor:
-    """``Predictor`` around a trained ``InteractionTransformer`` (inference in float32, one batched
-    call under ``torch.inference_mode``). Thread count is the caller's choice
-    (``torch.set_num_threads(1)`` is steadier on a shared machine). ``retain_memory`` calls
-    ``retain_freed_memory`` (process-wide allocator setting, see there)."""
+    """``Predictor`` around a trained ``InteractionTransformer`` (inference in float32: one batched
+    ``infer`` call, or up to ``COMPILED_MAX_BATCH`` scenes through ``compiled``, the same floats).
+    Thread count is the caller's choice (``torch.set_num_threads(1)`` is steadier on a shared
+    machine). ``retain_memory`` calls ``retain_freed_memory`` (process-wide allocator setting,
+    see there)."""
 
     def __init__(self, model: InteractionTransformer, retain_memory: bool = True) -> None:
         self.model = model.eval()
