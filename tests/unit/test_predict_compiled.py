@@ -10,6 +10,13 @@ from icp_pipeline.predict import T_OBS, InteractionTransformer, ModelConfig, Tra
 from icp_pipeline.predict import compiled as module
 from icp_pipeline.predict.transformer import COMPILED_MAX_BATCH, model_input
 
+# The replay was measured with this CPU capability and MKL build (predict/compiled.py); on other
+# machines a shape may give other bits and stay on infer, which costs speed, not correctness.
+MEASURED_HERE = (
+    torch.backends.cpu.get_cpu_capability() == "AVX512"
+    and "Math Kernel Library Version 2024.2" in torch.__config__.show()
+)
+
 
 @pytest.fixture(scope="module")
 def predictor():
@@ -36,9 +43,9 @@ def infer_reference(model, history, valid):
 @pytest.mark.parametrize("n_agents", [2, 4, 6, 7, 11, 16, 21])
 def test_compiled_inference_gives_the_bits_of_infer(predictor, n_agents):
     """Every batch size it serves, absent, partly observed and standing agents: where ``agrees``
-    accepts a shape the compiled path gives ``infer``'s floats on every input, and it accepts
-    the crowds of 5 to 20 humans (MKL's unfused and fused small matmuls); the predictor gives
-    ``infer``'s floats for every shape."""
+    accepts a shape the compiled path gives ``infer``'s floats on every input, and on the
+    machine the replay was measured on it accepts the crowds of 5 to 20 humans (MKL's unfused
+    and fused small matmuls); the predictor gives ``infer``'s floats for every shape."""
     compiled = module.CompiledInference(predictor.model, predictor.compiled.horizon,
                                         predictor.compiled.bound)  # fmt: skip
     rng = np.random.default_rng(n_agents)
@@ -47,7 +54,7 @@ def test_compiled_inference_gives_the_bits_of_infer(predictor, n_agents):
             history, valid = scenes(rng, b, n_agents)
             inputs, cv = model_input(history, valid)
             want = infer_reference(predictor.model, history, valid)
-            if k == 0:
+            if k == 0 and MEASURED_HERE:
                 assert compiled.agrees(inputs, cv) or n_agents < 6
             if compiled.agrees(inputs, cv):
                 np.testing.assert_array_equal(compiled.predict(inputs, cv), want)
@@ -99,9 +106,12 @@ def test_a_shape_it_cannot_replay_is_left_to_infer(caplog):
 
 @pytest.mark.parametrize("shape", [(8, 6, 8), (6, 6, 8), (8, 11, 8), (11, 11, 8), (21, 21, 8)])
 def test_matmul_rounding_reproduces_torch_bmm(shape):
-    """The rounding the probe reports for a shape reproduces torch.bmm on other matrices."""
+    """The rounding the probe reports for a shape reproduces torch.bmm on other matrices (and on
+    the machine the replay was measured on, it finds one for the model's shapes)."""
     fused = module.matmul_rounding(*shape)
-    assert fused is not None
+    if fused is None:
+        assert not MEASURED_HERE
+        pytest.skip(f"this MKL rounds {shape} unlike both compiled loops")
     m, k, n = shape
     rng = np.random.default_rng(7)
     a = rng.standard_normal((5, m, k), dtype=np.float32)
