@@ -15,7 +15,7 @@ from icp_pipeline.methods.calibration import (
     check_windows_mode,
     inferred_goals,
 )
-from icp_pipeline.methods.mpc import MpcMethod, real_history, record_calibration
+from icp_pipeline.methods.mpc import MpcMethod, record_calibration
 from icp_pipeline.plan.plan import Planner
 from icp_pipeline.predict.base import Predictor
 
@@ -79,7 +79,7 @@ class Icp(MpcMethod):
                 self.dt,
                 self.v_pref_range,
             )
-        history = real_history(observation) if self.windows != "simulated" else None
+        history = self.real_input(observation) if self.windows != "simulated" else None
         for _ in range(self.ni):
             result = calibrate(
                 observation.state,

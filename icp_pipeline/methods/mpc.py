@@ -41,10 +41,12 @@ class MpcMethod:
         self.dt = dt
         self.context: EpisodeContext | None = None
         self.cache = PlanCache(dt)
+        self._real_input: tuple[Observation, tuple[np.ndarray, np.ndarray]] | None = None
 
     def reset(self, context: EpisodeContext) -> None:
         self.context = context
         self.cache = PlanCache(self.dt)
+        self._real_input = None
 
     def act(self, observation: Observation) -> Decision:
         if self.context is None:
@@ -70,11 +72,18 @@ class MpcMethod:
     def predict(self, observation: Observation, decision: Decision) -> np.ndarray:
         """Predictions (N, T_pred, 2) from the real history, timed under "predict"."""
         tic = time.perf_counter()
-        history, valid = real_history(observation)
+        history, valid = self.real_input(observation)
         predictions = self.predictor.predict(history[None], valid[None])[0]
         add_time(decision, "predict", tic)
         decision.predictions = predictions
         return predictions
+
+    def real_input(self, observation: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """``real_history(observation)``, built once per observation: the prediction and the
+        calibration windows anchored to the real history share it (read-only)."""
+        if self._real_input is None or self._real_input[0] is not observation:
+            self._real_input = (observation, real_history(observation))
+        return self._real_input[1]
 
     def solve(
         self,

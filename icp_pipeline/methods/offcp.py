@@ -12,7 +12,7 @@ from icp_pipeline.methods.calibration import (
     check_conformal_args,
     check_windows_mode,
 )
-from icp_pipeline.methods.mpc import MpcMethod, real_history, record_calibration
+from icp_pipeline.methods.mpc import MpcMethod, record_calibration
 from icp_pipeline.plan.plan import Planner
 from icp_pipeline.predict.base import Predictor
 
@@ -81,7 +81,7 @@ class OffCp(MpcMethod):
                 undersized=self.undersized,
                 robot_in_predictor=self.robot_in_predictor,
                 windows_mode=self.windows,
-                real_history=real_history(observation),
+                real_history=self.real_input(observation),
             )
             record_calibration(decision, result)
         if result is None or result.radii is None:

@@ -86,7 +86,7 @@ def _dense(x, wt, bias, out, relu):
         _dense_row(x[r], wt, row)
         for j in range(row.shape[0]):
             value = row[j] + bias[j]
-            row[j] = value if not (relu and value <= 0.0) else 0.0
+            row[j] = 0.0 if relu and value <= 0.0 else value
 
 
 @njit(cache=True)

@@ -332,6 +332,28 @@ def test_anchored_window_zero_is_the_real_prediction_input(planner, mode, every_
         frames.append(step(frames[-1], decision.velocity[None], CROWD))
 
 
+@pytest.mark.parametrize("make", [
+    lambda planner: Icp(ConstantVelocity(), planner, es="pse", dt=DT, ni=2, cs=2, windows="both"),
+    lambda planner: OffCp(ConstantVelocity(), planner, es="pse", dt=DT, cs=2, windows="matched"),
+])  # fmt: skip
+def test_the_real_history_is_built_once_per_planning_frame(planner, make, monkeypatch):
+    """The prediction and the windows anchored to the real history share one real input per
+    frame (``MpcMethod.real_input``), however many calibrations the frame makes."""
+    from icp_pipeline.methods import mpc
+
+    built = []
+    original = mpc.real_history
+
+    def counted(observation):
+        built.append(observation.t)
+        return original(observation)
+
+    monkeypatch.setattr(mpc, "real_history", counted)
+    result = run(make(planner), humans=4)
+    planned = [t for t, d in enumerate(result.decisions) if d.planned]
+    assert built == planned
+
+
 def test_matched_uses_simulated_windows_once_the_history_is_full(planner):
     method = Icp(Recording(), planner, es="sse", dt=DT, ni=1, cs=2, windows="matched")
     result = run(method, humans=4)
