@@ -39,6 +39,7 @@ name: default       # experiment name: the folder under runs/
 overwrite: false    # re-run cases whose results exist (otherwise a re-run resumes)
 progress: true      # progress bar
 allow_mixed_versions: false  # resume a job whose cases were computed by another code version
+allow_mixed_numerics: false  # write results from a process that breaks the numerics contract
 shard:
   index: 0          # this job runs the cases k with k % count == index
   count: 1

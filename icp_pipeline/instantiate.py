@@ -98,6 +98,7 @@ class JobSchema:
     overwrite: bool = False
     progress: bool = True
     allow_mixed_versions: bool = False
+    allow_mixed_numerics: bool = False
     shard: ShardSchema = field(default_factory=ShardSchema)
     scenario: Any = MISSING
     simulator: Any = MISSING

@@ -23,6 +23,7 @@ from icp_pipeline.jobdir import JobFolder, JobFolderError, expected_logs
 from icp_pipeline.predict.base import T_PRED
 from icp_pipeline.record.manifest import (
     case_provenance,
+    check_numerics,
     check_versions,
     now,
     running_provenance,
@@ -242,8 +243,9 @@ def run_job(
     under its claim (a lock, released by the system if the process dies), a case claimed by
     another process is waited for at the end and computed here only if that process did not
     finish it. A folder whose cases were computed under another commit or package version is
-    refused (``MixedVersionsError``) unless ``allow_mixed_versions``. The merged tables and the
-    manifest are rebuilt when the run ends (or a case fails)."""
+    refused (``MixedVersionsError``) unless ``allow_mixed_versions``, and so is a process that
+    breaks the numerics contract (``MixedNumericsError``) unless ``allow_mixed_numerics``. The
+    merged tables and the manifest are rebuilt when the run ends (or a case fails)."""
     started = now()
     overwrite = spec.config["overwrite"]
     logs = expected_logs(spec)
@@ -252,6 +254,9 @@ def run_job(
         allowed = bool(spec.config.get("allow_mixed_versions"))
         replaced = spec.case_ids if overwrite else ()
         check_versions(folder, running_provenance(), allowed, replaced)
+        breaches = check_numerics(
+            running_provenance(), bool(spec.config.get("allow_mixed_numerics"))
+        )
         folder.prepare(spec)
     todo = []
     for k in spec.case_ids:
@@ -275,7 +280,8 @@ def run_job(
             paths = [getattr(r, "path", None) for r in recorders]
             written = [p for p in paths if isinstance(p, Path) and p.is_file()]
             row, steps = tables.row(k, metrics), tables.steps(k, result)
-            folder.write_case(k, row, steps, case_provenance(spec, case_started), written)
+            provenance = case_provenance(spec, case_started, breaches)
+            folder.write_case(k, row, steps, provenance, written)
             log_fallbacks(k, metrics)
         finally:
             claim.release()

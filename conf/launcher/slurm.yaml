@@ -19,7 +19,7 @@ hydra:
     # the cases whose results are on disk (cases/NNNNN.parquet) and computes the rest.
     max_num_timeout: 3
     signal_delay_s: 120      # SLURM warns the job this long before the time limit
-    cpus_per_task: 1         # jobs are single-threaded (predictor.threads: 1, serial numba kernels)
+    cpus_per_task: 1         # jobs are single-threaded (serial numba kernels, BLAS pinned to 1 thread)
     mem_gb: 2                # peak ~0.5 GB measured (20 humans, learned predictor); 4x headroom
     tasks_per_node: 1
     nodes: 1

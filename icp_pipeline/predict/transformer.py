@@ -34,10 +34,8 @@ from numba import njit
 from torch import nn
 
 from icp_pipeline.predict.base import T_OBS, T_PRED, TIME_STEP, check_input
-from icp_pipeline.predict.compiled import CompiledInference, fma
-from icp_pipeline.predict.cv import extrapolation
-from icp_pipeline.predict.pair_kernels import SEEN as _SEEN
-from icp_pipeline.predict.pair_kernels import attend_kernel, pair_features_kernel
+from icp_pipeline.predict.inference import SEEN as _SEEN
+from icp_pipeline.predict.inference import Inference
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parent / "checkpoints" / "transformer.pt"
 CHECKPOINT_FORMAT = "icp_pipeline.predict.transformer/1"
@@ -48,9 +46,6 @@ _HORIZON = 5.0  # s, ORCA's time horizon, for the closest-approach feature
 _LENGTH = 4.0  # m (and s): the unit of positions and times inside the model
 _LOGIT_BOUND = 30.0
 _M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3  # glibc mallopt parameters
-# Batches up to this size go through ``CompiledInference`` (same floats): 1 scene of 11 agents
-# 0.08 against 0.18 ms warm, even at 4 scenes, slower from about 6.
-COMPILED_MAX_BATCH = 4
 
 
 @dataclass(frozen=True)
@@ -72,17 +67,28 @@ class ModelConfig:
             raise ValueError(f"width: must be divisible by heads ({self.heads}), got {self.width}")
 
 
-class ModelInput(NamedTuple):
-    """Model input, float32 unless said otherwise.
+class ModelArrays(NamedTuple):
+    """Model input as numpy arrays, float32 unless said otherwise.
 
     motion (B, A, 3·T_obs+5): in the agent's own frame (x along its constant-velocity heading),
     positions relative to the anchor (0 where invalid), validity, the constant-velocity
     estimate (speed, 0) in m/s and the anchor relative to the arena centre / ARENA_RADIUS; then a
     robot flag. current (B, A, 2) constant-velocity position at t relative to the robot's, in
-    units of 4 m (zeros for absent agents); velocity (B, A, 2) m/s; heading (B, A) complex64
-    unit heading of each agent's frame (a world 2-vector as a complex number times its
-    conjugate is in the agent's frame); present (B, A) bool agents with a valid frame.
+    units of 4 m (zeros for absent agents); velocity (B, A, 2) m/s; heading (B, A, 2) unit
+    heading of each agent's frame (a world 2-vector times the conjugate of the heading, as
+    complex numbers, is in the agent's frame); present (B, A) bool agents with a valid frame.
     """
+
+    motion: np.ndarray
+    current: np.ndarray
+    velocity: np.ndarray
+    heading: np.ndarray
+    present: np.ndarray
+
+
+class ModelInput(NamedTuple):
+    """``ModelArrays`` as torch tensors for ``InteractionTransformer.forward`` (training and the
+    float64 reference), heading (B, A) complex64."""
 
     motion: torch.Tensor
     current: torch.Tensor
@@ -92,64 +98,52 @@ class ModelInput(NamedTuple):
 
 
 def model_input(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np.ndarray]:
+    """``model_arrays`` as torch tensors (``ModelInput``) and the constant-velocity prediction."""
+    arrays, cv = model_arrays(history, valid)
+    motion, current, velocity, heading, present = (torch.from_numpy(a) for a in arrays)
+    heading = torch.view_as_complex(heading)
+    return ModelInput(motion, current, velocity, heading, present), cv
+
+
+def model_arrays(history: np.ndarray, valid: np.ndarray) -> tuple[ModelArrays, np.ndarray]:
     """Model input and the constant-velocity prediction of validated predictor input.
 
     history (B, A, T_obs, 2) float64, valid (B, A, T_obs) bool (as from ``check_input``).
-    Returns the ``ModelInput`` and the humans' constant-velocity positions (B, N, T_pred, 2)
+    Returns the ``ModelArrays`` and the humans' constant-velocity positions (B, N, T_pred, 2)
     float64, to which the model's offsets are added. An agent that does not move has the world
-    frame as its own. Built by one compiled pass (``_model_input_kernel``), bit for bit the
-    values of the numpy formulation ``model_input_reference``.
+    frame as its own. Built by one compiled pass (``_model_input_kernel``).
     """
-    inputs, cv, finite = _model_input(history, valid)
+    arrays, cv, finite = _model_arrays(history, valid)
     if not finite:
         raise ValueError("history: every valid entry must be finite")
-    return inputs, cv
+    return arrays, cv
 
 
-def _model_input(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np.ndarray, bool]:
-    """``model_input`` of shape-checked input, and whether every valid entry is finite."""
+def _model_arrays(history: np.ndarray, valid: np.ndarray) -> tuple[ModelArrays, np.ndarray, bool]:
+    """``model_arrays`` of shape-checked input, and whether every valid entry is finite."""
     hist = np.ascontiguousarray(history, dtype=np.float64)
     mask = np.ascontiguousarray(valid, dtype=np.bool_)
     bsz, n_agents = mask.shape[:2]
-    motion = np.empty((bsz, n_agents, _AGENT_IN), dtype=np.float32)
-    current = np.empty((bsz, n_agents, 2), dtype=np.float32)
-    velocity = np.empty((bsz, n_agents, 2), dtype=np.float32)
-    heading = np.empty((bsz, n_agents, 2), dtype=np.float32)
-    present = np.empty((bsz, n_agents), dtype=np.bool_)
-    cv = np.empty((bsz, max(n_agents - 1, 0), T_PRED, 2))
-    finite = _model_input_kernel(hist, mask, motion, current, velocity, heading, present, cv)
-    inputs = ModelInput(
-        motion=torch.from_numpy(motion),
-        current=torch.from_numpy(current),
-        velocity=torch.from_numpy(velocity),
-        heading=torch.from_numpy(heading.view(np.complex64)[..., 0]),
-        present=torch.from_numpy(present),
+    arrays = ModelArrays(
+        motion=np.empty((bsz, n_agents, _AGENT_IN), dtype=np.float32),
+        current=np.empty((bsz, n_agents, 2), dtype=np.float32),
+        velocity=np.empty((bsz, n_agents, 2), dtype=np.float32),
+        heading=np.empty((bsz, n_agents, 2), dtype=np.float32),
+        present=np.empty((bsz, n_agents), dtype=np.bool_),
     )
-    return inputs, cv, finite
-
-
-@njit(cache=True, inline="always")
-def _complex_mul(ar, ai, br, bi):
-    """(ar + i·ai)(br + i·bi) as numpy's SIMD loop computes it (fused multiply-adds)."""
-    return fma(ar, br, -(ai * bi)), fma(ar, bi, ai * br)
-
-
-@njit(cache=True, inline="always")
-def _complex_abs(re, im):
-    """|re + i·im| as numpy's SIMD loop computes it: max·sqrt(1 + (min/max)²)."""
-    re, im = abs(re), abs(im)
-    larger, smaller = max(re, im), min(re, im)
-    ratio = smaller / larger if larger != 0.0 and smaller != np.inf else 0.0
-    return np.sqrt(fma(ratio, ratio, 1.0)) * larger
+    cv = np.empty((bsz, max(n_agents - 1, 0), T_PRED, 2))
+    finite = _model_input_kernel(hist, mask, *arrays, cv)
+    return arrays, cv, finite
 
 
 @njit(cache=True)
 def _model_input_kernel(history, valid, motion, current, velocity, heading, present, cv):
-    """``model_input_reference`` as one loop over the agents of every scene, in the same float64
-    operations as numpy's (its complex products and absolute values as its SIMD loops compute
-    them, its complex division by a real as a product with the reciprocal), cast to float32 at
-    the end; heading (B, A, 2) float32 (re, im). Returns whether every valid entry of history
-    is finite (the outputs are meaningless otherwise)."""
+    """The model input of every agent of every scene in one loop, in float64 (cast to float32
+    at the end): the constant-velocity extrapolation (``cv.extrapolation``: anchor at the last
+    valid frame, velocity from the last two), the heading v / |v| (the x axis when |v| <= 1e-6
+    m/s), the offsets and the anchor rotated into the agent's frame. heading (B, A, 2) float32.
+    Returns whether every valid entry of history is finite (the outputs are meaningless
+    otherwise)."""
     bsz, n_agents, t_obs = valid.shape
     now = np.empty((n_agents, 2))
     finite = True
@@ -160,7 +154,6 @@ def _model_input_kernel(history, valid, motion, current, velocity, heading, pres
                     np.isfinite(history[b, a, k, 0]) and np.isfinite(history[b, a, k, 1])
                 ):
                     finite = False
-            # constant-velocity extrapolation (cv.extrapolation)
             last1 = -1
             last2 = -1
             count = 0
@@ -184,11 +177,9 @@ def _model_input_kernel(history, valid, motion, current, velocity, heading, pres
             else:
                 vx, vy = 0.0, 0.0
             age = t_obs - 1 - last1 if last1 >= 0 else 0
-            # heading: v / |v| as numpy divides a complex by a real (times the reciprocal)
-            speed = _complex_abs(vx, vy)
+            speed = math.sqrt(vx * vx + vy * vy)
             if speed > 1e-6:
-                scl = 1.0 / speed
-                hx, hy = vx * scl, vy * scl
+                hx, hy = vx / speed, vy / speed
             else:
                 hx, hy = 1.0, 0.0
             # relative positions in the agent's frame: (offset) * conj(heading)
@@ -197,14 +188,13 @@ def _model_input_kernel(history, valid, motion, current, velocity, heading, pres
                     ox, oy = history[b, a, k, 0] - ax, history[b, a, k, 1] - ay
                 else:
                     ox, oy = 0.0, 0.0
-                motion[b, a, 2 * k], motion[b, a, 2 * k + 1] = _complex_mul(ox, oy, hx, -hy)
+                motion[b, a, 2 * k] = ox * hx + oy * hy
+                motion[b, a, 2 * k + 1] = oy * hx - ox * hy
                 motion[b, a, 2 * t_obs + k] = 1.0 if valid[b, a, k] else 0.0
             motion[b, a, 3 * t_obs] = speed
             motion[b, a, 3 * t_obs + 1] = 0.0
-            rx, ry = _complex_mul(ax, ay, hx, -hy)
-            inv_r = 1.0 / ARENA_RADIUS
-            motion[b, a, 3 * t_obs + 2] = rx * inv_r
-            motion[b, a, 3 * t_obs + 3] = ry * inv_r
+            motion[b, a, 3 * t_obs + 2] = (ax * hx + ay * hy) / ARENA_RADIUS
+            motion[b, a, 3 * t_obs + 3] = (ay * hx - ax * hy) / ARENA_RADIUS
             motion[b, a, 3 * t_obs + 4] = 1.0 if a == 0 else 0.0
             present[b, a] = count > 0
             dt_age = age * TIME_STEP
@@ -224,52 +214,6 @@ def _model_input_kernel(history, valid, motion, current, velocity, heading, pres
             else:
                 current[b, a, 0], current[b, a, 1] = 0.0, 0.0
     return finite
-
-
-def model_input_reference(history: np.ndarray, valid: np.ndarray) -> tuple[ModelInput, np.ndarray]:
-    """``model_input`` in numpy (the reference the compiled kernel is tested against, bit for bit).
-
-    Model input and the constant-velocity prediction of validated predictor input.
-
-    history (B, A, T_obs, 2) float64, valid (B, A, T_obs) bool (as from ``check_input``).
-    Returns the ``ModelInput`` and the humans' constant-velocity positions (B, N, T_pred, 2)
-    float64, to which the model's offsets are added. An agent that does not move has the world
-    frame as its own. (2-vectors are rotated as complex numbers.)
-    """
-    ex = extrapolation(history, valid)
-    vel = ex.velocity[..., 0] + 1j * ex.velocity[..., 1]  # (B, A)
-    speed = np.abs(vel)
-    moving = speed > 1e-6
-    heading = np.where(moving, vel / np.where(moving, speed, 1.0), 1.0)
-    offsets = history - ex.anchor[..., None, :]
-    rel = np.where(valid, offsets[..., 0] + 1j * offsets[..., 1], 0.0) * heading.conj()[..., None]
-    arena = (ex.anchor[..., 0] + 1j * ex.anchor[..., 1]) * heading.conj() / ARENA_RADIUS
-    bsz, n_agents = valid.shape[:2]
-    robot = np.zeros((bsz, n_agents, 1))
-    robot[:, 0] = 1.0
-    motion = np.concatenate(
-        [
-            rel.view(np.float64),
-            valid,
-            speed[..., None],
-            np.zeros_like(robot),
-            arena[..., None].view(np.float64),
-            robot,
-        ],
-        axis=-1,
-        dtype=np.float32,
-    )
-    present = ex.n_valid > 0
-    now = ex.anchor + (ex.age * TIME_STEP)[..., None] * ex.velocity
-    current = np.where(present[..., None], (now - now[:, :1]) / _LENGTH, 0.0)  # absent: zeros
-    inputs = ModelInput(
-        motion=torch.from_numpy(motion),
-        current=torch.from_numpy(current.astype(np.float32)),
-        velocity=torch.from_numpy(ex.velocity.astype(np.float32)),
-        heading=torch.from_numpy(heading.astype(np.complex64)),
-        present=torch.from_numpy(present),
-    )
-    return inputs, ex.positions()[:, 1:]
 
 
 def _mlp(sizes: list[int]) -> nn.Sequential:
@@ -419,40 +363,6 @@ class InteractionTransformer(nn.Module):
         out = self.decoder(self.norm(x)).view(bsz, n_agents, T_PRED, 2)[:, 1:]
         return torch.view_as_real(torch.view_as_complex(out) * heading[:, 1:, None])  # world
 
-    @torch.inference_mode()
-    def infer(self, inputs: ModelInput) -> torch.Tensor:
-        """``forward`` under inference mode, its pair stages compiled (``pair_kernels``): about
-        0.7x its time on an ICP iteration's windows, and closer to the float64 evaluation of
-        ``forward`` than ``forward`` in float32 is (its Gram-matrix distances lose digits)."""
-        motion, current, velocity, heading, present = inputs
-        bsz, n_agents = present.shape
-        h, n_maps = self.config.heads, self.config.heads * self.config.layers
-        shape = (bsz, n_agents, n_agents)
-        feats = np.empty((_PAIR_IN, *shape), dtype=np.float32)
-        t_min, d_min = np.empty(shape, dtype=np.float32), np.empty(shape, dtype=np.float32)
-        arrays = current.numpy(), velocity.numpy()
-        pair_features_kernel(*arrays, _HORIZON / _LENGTH, feats, t_min, d_min)
-        hidden = (self.pair_hidden.weight @ torch.from_numpy(feats).view(_PAIR_IN, -1)).relu_()
-        logits = (self.pair_logits.weight @ hidden).view(n_maps, *shape)
-        scores = logits.clamp_(-_LOGIT_BOUND, _LOGIT_BOUND).exp_()  # masked in attend_kernel
-        weights = np.empty((bsz, n_maps, n_agents, n_agents), dtype=np.float32)
-        by_query = np.empty((bsz * n_agents, n_maps, n_agents), dtype=np.float32)
-        pairs = np.empty((bsz * n_agents, n_agents, _SEEN), dtype=np.float32)
-        kernel_args = (scores.numpy(), present.numpy(), *arrays, heading.numpy(), t_min, d_min)
-        attend_kernel(*kernel_args, weights, by_query.reshape(bsz, n_agents, n_maps, n_agents),
-                      pairs.reshape(bsz, n_agents, n_agents, _SEEN))  # fmt: skip
-        seen = torch.from_numpy(by_query) @ torch.from_numpy(pairs)  # (B·A, K, _SEEN)
-        flat = (bsz * n_agents, -1)
-        encoder, geometry = self.encoder, self.geometry
-        x = torch.addmm(encoder[0].bias, motion.view(flat), encoder[0].weight.t()).relu_()
-        x = torch.addmm(encoder[2].bias, x, encoder[2].weight.t())
-        x = torch.addmm(x, seen.view(flat), geometry.weight.t())
-        x = (x + geometry.bias).view(bsz, n_agents, -1)
-        weights = torch.from_numpy(weights)  # (B, H·L, A, A): each layer's slice is contiguous
-        for k, layer in enumerate(self.layers):
-            x = layer(x, weights[:, k * h : (k + 1) * h])
-        return self._decode(x, heading)
-
 
 def retain_freed_memory() -> None:
     """Keep freed heap memory for reuse rather than returning it to the OS (glibc; process-wide).
@@ -471,15 +381,14 @@ def retain_freed_memory() -> None:
 
 
 class TransformerPredictor:
-    """``Predictor`` around a trained ``InteractionTransformer`` (inference in float32: one batched
-    ``infer`` call, or up to ``COMPILED_MAX_BATCH`` scenes through ``compiled``, the same floats).
-    Thread count is the caller's choice (``torch.set_num_threads(1)`` is steadier on a shared
-    machine). ``retain_memory`` calls ``retain_freed_memory`` (process-wide allocator setting,
-    see there)."""
+    """``Predictor`` around a trained ``InteractionTransformer``: inference in float32 through
+    ``predict.inference`` (numba, the same bits on every CPU; torch only holds the weights).
+    ``retain_memory`` calls ``retain_freed_memory`` (process-wide allocator setting, see
+    there)."""
 
     def __init__(self, model: InteractionTransformer, retain_memory: bool = True) -> None:
         self.model = model.eval()
-        self.compiled = CompiledInference(self.model, _HORIZON / _LENGTH, _LOGIT_BOUND)
+        self.inference = Inference(self.model, _HORIZON / _LENGTH, _LOGIT_BOUND)
         if retain_memory:
             retain_freed_memory()
 
@@ -488,25 +397,20 @@ class TransformerPredictor:
         cls,
         checkpoint: str | Path | None = None,
         *,
-        threads: int = 1,
         time_step: float = TIME_STEP,
         t_obs: int = T_OBS,
         t_pred: int = T_PRED,
         scenario: str = "icp_pipeline.sim.CircleCrossing",
     ) -> TransformerPredictor:
-        """Load ``checkpoint`` (default: the one shipped in the package) with ``threads`` torch
-        threads (process-wide). The settings it will be used with (time step, T_obs, T_pred, the
-        scenario generator's target) must match its card, the ``card`` entry of the
-        ``transformer.json`` beside it (ValueError naming the setting otherwise)."""
-        if isinstance(threads, bool) or int(threads) != threads or threads < 1:
-            raise ValueError(f"threads: must be an integer >= 1, got {threads!r}")
+        """Load ``checkpoint`` (default: the one shipped in the package). The settings it will
+        be used with (time step, T_obs, T_pred, the scenario generator's target) must match its
+        card, the ``card`` entry of the ``transformer.json`` beside it (ValueError naming the
+        setting otherwise)."""
         path = Path(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
         check_card(
             read_card(path), time_step=time_step, t_obs=t_obs, t_pred=t_pred, scenario=scenario
         )
-        model = load_checkpoint(path)
-        torch.set_num_threads(int(threads))
-        return cls(model)
+        return cls(load_checkpoint(path))
 
     def predict(self, history: np.ndarray, valid: np.ndarray) -> np.ndarray:
         """history (B, 1+N, T_obs, 2), valid (B, 1+N, T_obs) bool -> (B, N, T_pred, 2) float64."""
@@ -520,16 +424,14 @@ class TransformerPredictor:
             and history.shape[2:] == (T_OBS, 2)
             and valid.shape == history.shape[:3]
         ):  # check_input's checks, the finiteness one inside the compiled pass
-            inputs, cv, finite = _model_input(history, valid)
+            arrays, cv, finite = _model_arrays(history, valid)
             if not finite:
                 check_input(history, valid)  # raises its ValueError
         else:
-            inputs, cv = model_input(*check_input(history, valid))
+            arrays, cv = model_arrays(*check_input(history, valid))
         if cv.shape[1] == 0:
             return cv
-        if len(cv) <= COMPILED_MAX_BATCH and self.compiled.agrees(inputs, cv):
-            return self.compiled.predict(inputs, cv)
-        return cv + self.model.infer(inputs).numpy().astype(np.float64)
+        return self.inference.predict(arrays, cv)
 
 
 def read_card(checkpoint: Path) -> dict:

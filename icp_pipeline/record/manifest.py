@@ -22,6 +22,7 @@ from datetime import UTC, datetime
 from importlib import metadata
 from pathlib import Path
 
+from icp_pipeline import numerics
 from icp_pipeline.job import JobSpec
 from icp_pipeline.jobdir import (
     LOCKS,
@@ -32,10 +33,12 @@ from icp_pipeline.jobdir import (
 )
 
 __all__ = [
+    "MixedNumericsError",
     "MixedVersionsError",
     "aggregate",
     "artefacts",
     "case_provenance",
+    "check_numerics",
     "check_versions",
     "file_sha256",
     "running_provenance",
@@ -66,6 +69,10 @@ REFUSING = ("commit",)
 
 class MixedVersionsError(JobFolderError):
     """A resume under another code or package version than the one that computed the cases."""
+
+
+class MixedNumericsError(JobFolderError):
+    """A process whose effective numerics break the contract (``numerics.breaches``)."""
 
 
 def now() -> str:
@@ -171,14 +178,30 @@ def running_provenance() -> dict:
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "host": platform.node(),
+        "numerics": numerics.effective(),
     }
 
 
-def case_provenance(spec: JobSpec, started: str) -> dict:
+def check_numerics(running: dict, allowed: bool) -> list[str]:
+    """The running process's contract breaches (``numerics.breaches``); refused
+    (MixedNumericsError) unless ``allowed``, when they are returned to be kept per case."""
+    found = numerics.breaches(running["numerics"])
+    if found and not allowed:
+        raise MixedNumericsError(
+            "this process breaks the numerics contract, so its results would not be comparable "
+            f"bit for bit ({'; '.join(found)}). Start it afresh through icp_pipeline (python -m "
+            "icp_pipeline, or import icp_pipeline before numpy), or pass "
+            "allow_mixed_numerics=true to write anyway (each case records its breaches)"
+        )
+    return found
+
+
+def case_provenance(spec: JobSpec, started: str, breaches: list[str] = ()) -> dict:
     """The provenance of a case of ``spec`` computed now by this process (its files' hashes
-    are added when it is written)."""
+    are added when it is written); ``breaches`` of the numerics contract it was allowed."""
     return {
         **running_provenance(),
+        "numerics_breaches": list(breaches),
         "job_hash": spec.job_hash,
         "checkpoints": _named_files(spec.identity),
         "pid": os.getpid(),
