@@ -41,17 +41,6 @@ class Windows(NamedTuple):
     episode_index: np.ndarray
 
 
-def _same_identity(human_id: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """(..., K, N) bool: frame k has no id change between it and frame ``ref`` (..., N) index.
-
-    human_id: (..., K, N) ids over K consecutive frames; ref: (...,) index into K.
-    """
-    changes = np.zeros(human_id.shape, dtype=np.int64)
-    changes[..., 1:, :] = np.cumsum(human_id[..., 1:, :] != human_id[..., :-1, :], axis=-2)
-    at_ref = np.take_along_axis(changes, ref[..., None, None], axis=-2)
-    return changes == at_ref
-
-
 def history_from_frames(
     positions: np.ndarray, human_id: np.ndarray, frame_valid: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -177,51 +166,6 @@ def windows(
     )
 
 
-def windows_reference(
-    robot: np.ndarray,
-    humans: np.ndarray,
-    human_id: np.ndarray,
-    n_frames: np.ndarray,
-    stride: int = 3,
-    min_history: int = T_OBS,
-) -> Windows:
-    """``windows`` in numpy (the reference the compiled gather is tested against); no checks."""
-    robot = np.asarray(robot, dtype=np.float64)
-    humans = np.asarray(humans, dtype=np.float64)
-    ids = np.asarray(human_id)
-    n_frames = np.asarray(n_frames)
-    t_all = robot.shape[1]
-    span = T_OBS + T_PRED
-    first = -(T_OBS - min_history)
-    starts = np.arange(first, t_all - span + 1, stride)
-    ok = starts[None, :] + span <= n_frames[:, None]  # (B, S)
-    episode_index, start_index = np.nonzero(ok)
-    tt = starts[start_index]
-    offsets = np.arange(span)
-    frames = tt[:, None] + offsets[None, :]  # (W, span)
-    inside = frames >= 0
-    idx = np.maximum(frames, 0)  # padded frames repeat frame 0
-    ep = episode_index[:, None]
-    rob = robot[ep, idx]  # (W, span, 2)
-    hum = humans[ep, idx]  # (W, span, N, 2)
-    hid = ids[ep, idx]  # (W, span, N)
-    same = _same_identity(hid, np.full(len(tt), T_OBS - 1))  # (W, span, N)
-    n = humans.shape[2]
-    history = np.concatenate([rob[:, None, :T_OBS], hum[:, :T_OBS].transpose(0, 2, 1, 3)], axis=1)
-    valid = np.empty((len(tt), 1 + n, T_OBS), dtype=bool)
-    valid[:, 0] = inside[:, :T_OBS]
-    valid[:, 1:] = (same[:, :T_OBS] & inside[:, :T_OBS, None]).transpose(0, 2, 1)
-    target = hum[:, T_OBS:].transpose(0, 2, 1, 3).copy()
-    target_valid = same[:, T_OBS:].transpose(0, 2, 1).copy()
-    return Windows(
-        history=history,
-        valid=valid,
-        target=target,
-        target_valid=target_valid,
-        episode_index=episode_index.astype(np.int64),
-    )
-
-
 def anchored_windows(
     history: np.ndarray,
     valid: np.ndarray,
@@ -287,7 +231,7 @@ def anchored_windows(
 def _gather_windows(robot, humans, ids, episode_index, tt, history, valid, target, target_valid):
     """Fill the windows starting at frames tt (W,) of episodes episode_index (W,): frames before
     0 repeat frame 0 and are unobserved; a human's frame is valid when its id does not change
-    between it and the last observed frame (``_same_identity``)."""
+    between it and the last observed frame (counting id changes along the window)."""
     t_obs, t_pred = history.shape[2], target.shape[2]
     span = t_obs + t_pred
     n = humans.shape[2]

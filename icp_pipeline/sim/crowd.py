@@ -70,116 +70,112 @@ class CrowdState:
         return self.human_pos.shape[1]
 
 
-def _draw_goal_dynamics(state_arrays: dict, b: int, config: GoalDynamics, rng: np.random.Generator):
-    """Fill episode b's goal-dynamics pools in place from ``rng`` (one episode at a time, so that
-    a batch drawn from a generator equals its episodes drawn one after another)."""
-    n = state_arrays["human_pos"].shape[1]
+def _goal_draw_count(n: int, config: GoalDynamics) -> int:
+    """Raw 64-bit outputs one episode of ``n`` humans takes from the generator (S, K, E as in
+    CrowdState): N·(1 + S + 2·S·K) with goal shifts on, plus 3·N·E·K with end-goal changes on."""
     s, k, e = config.max_goal_shifts, config.candidates, config.max_end_goal_changes
+    count = 0
     if config.goal_shifts:
-        d0 = np.linalg.norm(state_arrays["human_goal"][b] - state_arrays["human_pos"][b], axis=1)
-        n_shifts = rng.integers(1, s + 1, size=n)
-        # a human with m shifts draws m uniforms (one shift: one U, mean threshold d0/2), sorted
-        # largest first; the unused slots hold 0 (never pending)
-        draws = np.where(np.arange(s)[None, :] < n_shifts[:, None], rng.random((n, s)), 0.0)
-        thresholds = -np.sort(-draws, axis=1) * d0[:, None]
-        state_arrays["shift_threshold"][b] = thresholds
-        state_arrays["shift_pending"][b] = np.arange(s)[None, :] < n_shifts[:, None]
-        state_arrays["shift_candidates"][b] = rng.uniform(
-            -config.shift_range, config.shift_range, size=(n, s, k, 2)
-        )
+        count += n * (1 + s + 2 * s * k)
     if config.end_goal_changes:
-        phi = rng.uniform(0.0, 2.0 * np.pi, size=(n, e, k))
-        noise = config.noise_per_v_pref * state_arrays["v_pref"][b][:, None, None, None]
+        count += 3 * n * e * k
+    return count
+
+
+def _draw_goal_dynamics(arrays: dict, config: GoalDynamics, rng: np.random.Generator):
+    """Fill every episode's goal-dynamics pools in place from ``rng``: for each episode in turn
+    ``_goal_draw_count(N, config)`` raw 64-bit outputs of ``rng.bit_generator.random_raw`` (any
+    numpy bit generator), mapped to the pools by ``_goal_pools``. The generator advances by
+    exactly B·count outputs (nothing else of its state changes), and a batch of B equals B
+    single-episode draws from the same generator in order. The end-goal ring's cos and sin are
+    taken here, in numpy. arrays: human_pos, human_goal (B, N, 2), v_pref (B, N) and the pools
+    of CrowdState, filled in place."""
+    bsz, n = arrays["human_pos"].shape[:2]
+    s, k, e = config.max_goal_shifts, config.candidates, config.max_end_goal_changes
+    per_episode = _goal_draw_count(n, config)
+    raw = rng.bit_generator.random_raw(bsz * per_episode).reshape(bsz, per_episode)
+    ends = (bsz, n, e, k) if config.end_goal_changes else (0, 0, 0, 0)  # unused when off
+    phi, noise_u = np.empty(ends), np.empty((*ends, 2))
+    _goal_pools(
+        raw, s, k, e, bool(config.goal_shifts), bool(config.end_goal_changes),
+        float(config.shift_range), arrays["human_pos"], arrays["human_goal"],
+        arrays["shift_threshold"], arrays["shift_pending"], arrays["shift_candidates"],
+        phi, noise_u,
+    )  # fmt: skip
+    if config.end_goal_changes:
+        noise = config.noise_per_v_pref * arrays["v_pref"][:, :, None, None, None]
         ring = config.circle_radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-        state_arrays["goal_candidates"][b] = (
-            ring + rng.uniform(-1.0, 1.0, size=(n, e, k, 2)) * noise
-        )
+        arrays["goal_candidates"][...] = ring + noise_u * noise
 
 
-_DOUBLE_SCALE = 1.0 / 9007199254740992.0  # 2**-53: numpy's next_double from a 64-bit draw
+_DOUBLE_SCALE = 1.0 / 9007199254740992.0  # 2**-53
+
+
+@njit(cache=True, inline="always")
+def _unit_double(x):
+    """A double in [0, 1) from a raw 64-bit output x: its top 53 bits times 2⁻⁵³ (exact)."""
+    return np.float64(x >> np.uint64(11)) * _DOUBLE_SCALE
 
 
 @njit(cache=True)
-def _parse_goal_draws(raw, has32, buf32, s, k, e, goal_shifts, end_goal_changes, shift_range,
-                      human_pos, human_goal, shift_threshold, shift_pending, shift_candidates,
-                      phi, noise_u):  # fmt: skip
-    """Replay, from raw 64-bit outputs of a PCG64 generator, the calls ``_draw_goal_dynamics``
-    makes episode after episode: ``integers(1, s + 1, n)`` (Lemire's bounded 32-bit draws,
-    low half of a 64-bit output first, the high half kept in the generator for the next 32-bit
-    draw), ``random((n, s))``, ``uniform(-r, r, (n, s, k, 2))`` and for end-goal changes
-    ``uniform(0, 2π, (n, e, k))``, ``uniform(-1, 1, (n, e, k, 2))`` (doubles: (x >> 11)·2⁻⁵³,
-    uniform = low + (high - low)·double). Goal shifts fill the pools as ``_draw_goal_dynamics``
-    does: shift_threshold, shift_pending (B, N, S) from the draws and d0 = |goal - pos| of
-    human_pos, human_goal (B, N, 2), and shift_candidates (B, N, S, K, 2); end-goal changes
-    fill phi (B, N, E, K) and noise_u (B, N, E, K, 2), the caller's to turn into goals. Returns
-    (raw outputs used, has32, buf32), used = -1 when a bounded draw would have been rejected
-    (the pools are then partly filled; the caller draws them again the slow way)."""
+def _goal_pools(raw, s, k, e, goal_shifts, end_goal_changes, shift_range, human_pos, human_goal,
+                shift_threshold, shift_pending, shift_candidates, phi, noise_u):  # fmt: skip
+    """The goal-dynamics pools of B episodes from raw (B, P) uint64, P = ``_goal_draw_count``:
+    episode b's row, in this order, with u(x) = (x >> 11)·2⁻⁵³ in [0, 1):
+
+    - goal shifts on: N outputs, human i's number of shifts n_i = 1 + ((x >> 32)·S >> 32) in
+      1..S (the top 32 bits scaled to S, no rejection: each value has probability ⌊2³²/S⌋
+      or ⌈2³²/S⌉ over 2³², within 2⁻³² of 1/S); N·S outputs (N, S), human i's first n_i
+      thresholds u, sorted largest first, times d0 = sqrt(dx² + dy²) of human_goal − human_pos
+      (B, N, 2), the unused slots 0 and not pending, into shift_threshold, shift_pending
+      (B, N, S); N·S·K·2 outputs (N, S, K, 2), shift_candidates = −r + 2r·u, r = shift_range;
+    - end-goal changes on: N·E·K outputs (N, E, K), phi = 2π·u into (B, N, E, K); N·E·K·2
+      outputs (N, E, K, 2), noise_u = −1 + 2·u into (B, N, E, K, 2) (the caller makes goals).
+    """
     bsz, n = human_pos.shape[:2]
     n_shifts = np.empty(n, dtype=np.int64)  # one episode's draws
     draws = np.empty((n, s))
-    used = 0
-    rng_excl = np.uint64(s)
+    s64 = np.uint64(s)
     span = 2.0 * shift_range
     low = -shift_range
     two_pi = 2.0 * np.pi
     for b in range(bsz):
+        at = 0
         if goal_shifts:
             for i in range(n):
-                if s == 1:
-                    n_shifts[i] = 1  # integers(1, 2): no draw
-                    continue
-                if has32:
-                    r32 = np.uint64(buf32)
-                    has32 = False
-                else:
-                    x = raw[used]
-                    used += 1
-                    r32 = x & np.uint64(0xFFFFFFFF)
-                    buf32 = x >> np.uint64(32)
-                    has32 = True
-                m = r32 * rng_excl
-                leftover = m & np.uint64(0xFFFFFFFF)
-                if leftover < rng_excl:
-                    threshold = (np.uint64(0xFFFFFFFF) - (rng_excl - np.uint64(1))) % rng_excl
-                    if leftover < threshold:
-                        return -1, has32, buf32
-                n_shifts[i] = 1 + np.int64(m >> np.uint64(32))
+                n_shifts[i] = 1 + np.int64(((raw[b, at] >> np.uint64(32)) * s64) >> np.uint64(32))
+                at += 1
             for i in range(n):
                 for j in range(s):
-                    draws[i, j] = np.float64(raw[used] >> np.uint64(11)) * _DOUBLE_SCALE
-                    used += 1
+                    draws[i, j] = _unit_double(raw[b, at])
+                    at += 1
             _shift_thresholds(human_pos[b], human_goal[b], n_shifts, draws,
                               shift_threshold[b], shift_pending[b])  # fmt: skip
             for i in range(n):
                 for j in range(s):
                     for c in range(k):
                         for d in range(2):
-                            u = np.float64(raw[used] >> np.uint64(11)) * _DOUBLE_SCALE
-                            shift_candidates[b, i, j, c, d] = low + span * u
-                            used += 1
+                            shift_candidates[b, i, j, c, d] = low + span * _unit_double(raw[b, at])
+                            at += 1
         if end_goal_changes:
             for i in range(n):
                 for j in range(e):
                     for c in range(k):
-                        u = np.float64(raw[used] >> np.uint64(11)) * _DOUBLE_SCALE
-                        phi[b, i, j, c] = 0.0 + two_pi * u
-                        used += 1
+                        phi[b, i, j, c] = two_pi * _unit_double(raw[b, at])
+                        at += 1
             for i in range(n):
                 for j in range(e):
                     for c in range(k):
                         for d in range(2):
-                            u = np.float64(raw[used] >> np.uint64(11)) * _DOUBLE_SCALE
-                            noise_u[b, i, j, c, d] = -1.0 + 2.0 * u
-                            used += 1
-    return used, has32, buf32
+                            noise_u[b, i, j, c, d] = -1.0 + 2.0 * _unit_double(raw[b, at])
+                            at += 1
 
 
 @njit(cache=True)
 def _shift_thresholds(human_pos, human_goal, n_shifts, draws, threshold, pending):
-    """One episode's goal-shift thresholds as ``_draw_goal_dynamics`` computes them: human i's
-    first n_shifts[i] draws (draws (N, S)) sorted largest first, times d0 = |goal - pos|
-    (x² + y², then the root, as np.linalg.norm), the unused slots 0 and not pending.
-    human_pos, human_goal (N, 2); fills threshold (N, S) and pending (N, S) bool."""
+    """One episode's goal-shift thresholds: human i's first n_shifts[i] (N,) draws (N, S)
+    sorted largest first, times d0 = sqrt(dx² + dy²) of human_goal − human_pos (N, 2), the
+    unused slots 0 and not pending; fills threshold (N, S) and pending (N, S) bool."""
     s = draws.shape[1]
     for i in range(human_pos.shape[0]):
         dx = human_goal[i, 0] - human_pos[i, 0]
@@ -196,50 +192,6 @@ def _shift_thresholds(human_pos, human_goal, n_shifts, draws, threshold, pending
             pending[i, j] = j < m
         for j in range(s):
             threshold[i, j] *= d0
-
-
-def _draw_goal_dynamics_batch(arrays: dict, config: GoalDynamics, rng: np.random.Generator):
-    """Every episode's goal-dynamics pools, the same values (bit for bit) and the same generator
-    state afterwards as ``_draw_goal_dynamics`` episode after episode, drawn at once from a
-    PCG64 generator's raw outputs; other generators (and the rare rejected bounded draw) take
-    the episode loop."""
-    bsz, n = arrays["human_pos"].shape[:2]
-    s, k, e = config.max_goal_shifts, config.candidates, config.max_end_goal_changes
-    bitgen = rng.bit_generator
-    if type(bitgen) is not np.random.PCG64 or bsz == 0 or n == 0:
-        for b in range(bsz):
-            _draw_goal_dynamics(arrays, b, config, rng)
-        return
-    state = bitgen.state
-    per_episode = 0
-    if config.goal_shifts:
-        per_episode += (n + 1) // 2 + n * s + n * s * k * 2
-    if config.end_goal_changes:
-        per_episode += n * e * k * 3
-    # at most this many 64-bit outputs (fewer when a buffered 32-bit half is used)
-    raw = bitgen.random_raw(bsz * per_episode + 1)
-    ends = (bsz, n, e, k) if config.end_goal_changes else (0, 0, 0, 0)  # unused when off
-    phi, noise_u = np.empty(ends), np.empty((*ends, 2))
-    used, has32, buf32 = _parse_goal_draws(
-        raw, bool(state["has_uint32"]), np.uint64(state["uinteger"]), s, k, e,
-        bool(config.goal_shifts), bool(config.end_goal_changes), float(config.shift_range),
-        arrays["human_pos"], arrays["human_goal"], arrays["shift_threshold"],
-        arrays["shift_pending"], arrays["shift_candidates"], phi, noise_u,
-    )  # fmt: skip
-    if used < 0:  # a rejected bounded draw: replay the slow way from the saved state
-        bitgen.state = state
-        for b in range(bsz):
-            _draw_goal_dynamics(arrays, b, config, rng)
-        return
-    bitgen.state = state  # rewind, then advance by exactly the outputs used
-    bitgen.advance(used)  # (this empties the 32-bit buffer: restore it as the draws leave it)
-    after = bitgen.state
-    after["has_uint32"], after["uinteger"] = int(has32), int(buf32)
-    bitgen.state = after
-    if config.end_goal_changes:  # here: numba's cos and sin may differ from numpy's in the last bit
-        noise = config.noise_per_v_pref * arrays["v_pref"][:, :, None, None, None]
-        ring = config.circle_radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
-        arrays["goal_candidates"][...] = ring + noise_u * noise
 
 
 def initial_state(
@@ -345,7 +297,7 @@ def _fresh_state(
     if goals.any:
         if rng is None:
             raise ValueError("rng: a generator is required when goal dynamics are on")
-        _draw_goal_dynamics_batch(arrays, goals, rng)
+        _draw_goal_dynamics(arrays, goals, rng)
     return CrowdState(
         step=step,
         human_id=ids,

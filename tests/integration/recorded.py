@@ -33,14 +33,14 @@ def planner():
 
 
 def record(planner, recorder, humans=5):
-    """Run ICP (constant velocity, NI=1, CS=2, PSE) on case 0 of ``humans`` humans into
-    ``recorder``; returns the EpisodeResult and its metrics."""
+    """Run ICP (constant velocity, NI=1, CS=2, PSE, method seed 2) on case 0 of ``humans``
+    humans into ``recorder``; returns the EpisodeResult and its metrics."""
     method = Icp(ConstantVelocity(), planner, es="pse", dt=DT, ni=1, cs=2)
     result = run_episode(
         circle_crossing(humans, case_rng(0, 0)),
         method,
         CROWD,
-        method_rng=np.random.default_rng(0),
+        method_rng=np.random.default_rng(2),  # an episode that reaches the goal (no NaN metric)
         recorder=recorder,
     )
     metrics = result_metrics(result, T_PRED)

@@ -267,35 +267,141 @@ def test_goal_shift_thresholds_are_sorted_uniform_draws_per_shift():
     assert stats.kstest(u[two][:, 1], lambda x: 1 - (1 - np.clip(x, 0, 1)) ** 2).pvalue > 1e-3
 
 
-@pytest.mark.parametrize("pre", [0, 1])
-@pytest.mark.parametrize("shifts,ends", [(True, False), (False, True), (True, True)])
-def test_batched_goal_draws_equal_the_episode_loop_bit_for_bit(shifts, ends, pre):
-    """The pools drawn at once from a PCG64 generator's raw outputs equal those drawn episode
-    after episode by ``_draw_goal_dynamics``, and the generator ends in the same state (its
-    buffered 32-bit half included; ``pre`` odd leaves one before the draw); other generators
-    take the loop."""
-    from icp_pipeline.sim.crowd import _draw_goal_dynamics
+GOAL_FIELDS = ("shift_threshold", "shift_pending", "shift_candidates", "goal_candidates")
 
-    fields = ("shift_threshold", "shift_pending", "shift_candidates", "goal_candidates")
-    for n, s in [(10, 2), (5, 3), (1, 1), (7, 4)]:
-        rr = np.random.default_rng(n)
+
+def goal_draw_count(n, g):
+    """Raw outputs per episode, as documented: N·(1 + S + 2·S·K) for goal shifts, 3·N·E·K for
+    end-goal changes."""
+    s, k, e = g.max_goal_shifts, g.candidates, g.max_end_goal_changes
+    return g.goal_shifts * n * (1 + s + 2 * s * k) + g.end_goal_changes * 3 * n * e * k
+
+
+def reference_goal_pools(raw, pos, goal, v_pref, g):
+    """The documented map of raw (B, P) uint64 outputs to the pools, in plain numpy: per episode
+    n_shifts (N), thresholds (N, S), offsets (N, S, K, 2), angles (N, E, K), noise (N, E, K, 2);
+    pos, goal (B, N, 2), v_pref (B, N)."""
+    (b, n), (s, k, e) = pos.shape[:2], (g.max_goal_shifts, g.candidates, g.max_end_goal_changes)
+    sizes = [n, n * s, n * s * k * 2] if g.goal_shifts else []
+    sizes += [n * e * k, n * e * k * 2] if g.end_goal_changes else []
+    assert sum(sizes) == raw.shape[1]
+    parts = iter(np.split(raw, np.cumsum(sizes)[:-1], axis=1))
+    u = lambda x, shape: (x >> 11).astype(np.float64).reshape(b, *shape) * 2.0**-53  # noqa: E731
+    out = {f: np.zeros(shape) for f, shape in [
+        ("shift_threshold", (b, n, s)), ("shift_candidates", (b, n, s, k, 2)),
+        ("goal_candidates", (b, n, e, k, 2))]}  # fmt: skip
+    out["shift_pending"] = np.zeros((b, n, s), dtype=bool)
+    if g.goal_shifts:
+        n_shifts = 1 + (((next(parts) >> 32) * np.uint64(s)) >> 32).astype(np.int64)
+        out["shift_pending"] = np.arange(s) < n_shifts[..., None]
+        draws = np.where(out["shift_pending"], u(next(parts), (n, s)), 0.0)
+        d0 = np.sqrt(((goal - pos) ** 2).sum(-1))
+        out["shift_threshold"] = -np.sort(-draws, axis=-1) * d0[..., None]
+        r = g.shift_range
+        out["shift_candidates"] = -r + 2 * r * u(next(parts), (n, s, k, 2))
+    if g.end_goal_changes:
+        phi = 2 * np.pi * u(next(parts), (n, e, k))
+        ring = g.circle_radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+        noise = g.noise_per_v_pref * v_pref[:, :, None, None, None]
+        out["goal_candidates"] = ring + (-1 + 2 * u(next(parts), (n, e, k, 2))) * noise
+    return out
+
+
+def goal_args(b, n, seed):
+    rr = np.random.default_rng(seed)
+    args = [rr.normal(size=(b, 2)), rr.normal(size=(b, 2)), 3 * rr.normal(size=(b, n, 2))]
+    return args + [3 * rr.normal(size=(b, n, 2)), rr.uniform(0.5, 1.5, (b, n))]
+
+
+@pytest.mark.parametrize("shifts,ends", [(True, False), (False, True), (True, True)])
+def test_goal_pools_equal_the_numpy_reference_of_the_raw_outputs(shifts, ends):
+    """The pools are the documented map of the generator's raw outputs, checked against a numpy
+    reference from the same outputs (random ones, and the extremes 0 and 2⁶⁴ − 1): n_shifts and
+    pending exactly, the floats within 4 ulp of their scale (r for offsets, d0 for thresholds,
+    R + noise for new goals)."""
+    from types import SimpleNamespace
+
+    eps = np.finfo(float).eps
+    for n, s, k, e in [(10, 2, 16, 4), (5, 3, 2, 1), (1, 1, 1, 1), (7, 4, 3, 2)]:
         b = 8
-        args = [rr.normal(size=(b, 2)), rr.normal(size=(b, 2)), 3 * rr.normal(size=(b, n, 2))]
-        args += [3 * rr.normal(size=(b, n, 2)), rr.uniform(0.5, 1.5, (b, n))]
-        goals = GoalDynamics(goal_shifts=shifts, end_goal_changes=ends, max_goal_shifts=s)
-        for bitgen in (np.random.PCG64, np.random.MT19937):
-            fast, slow = np.random.Generator(bitgen(5)), np.random.Generator(bitgen(5))
-            fast.integers(0, 9, size=pre), slow.integers(0, 9, size=pre)
-            state = initial_state(*args, CrowdConfig(goals=goals), fast)
-            pools = {k: np.zeros_like(getattr(state, k)) for k in fields}
-            pools.update(human_pos=args[2], human_goal=args[3], v_pref=args[4])
-            for k in range(b):
-                _draw_goal_dynamics(pools, k, goals, slow)
-            for k in fields:
-                np.testing.assert_array_equal(getattr(state, k), pools[k], err_msg=k)
-            if bitgen is np.random.PCG64:
-                assert fast.bit_generator.state == slow.bit_generator.state
-            assert fast.integers(0, 2**40, 5).tolist() == slow.integers(0, 2**40, 5).tolist()
+        args = goal_args(b, n, n)
+        goals = GoalDynamics(goal_shifts=shifts, end_goal_changes=ends, max_goal_shifts=s,
+                             candidates=k, max_end_goal_changes=e)  # fmt: skip
+        count = b * goal_draw_count(n, goals)
+        raw = np.random.PCG64(n).random_raw(count)
+        raw[: count // 4], raw[-count // 4 :] = 0, np.uint64(2**64 - 1)  # the extremes, both ends
+
+        def random_raw(c, raw=raw):
+            assert c == len(raw)
+            return raw.copy()
+
+        fake = SimpleNamespace(bit_generator=SimpleNamespace(random_raw=random_raw))
+        state = initial_state(*args, CrowdConfig(goals=goals), fake)
+        want = reference_goal_pools(raw.reshape(b, -1), args[2], args[3], args[4], goals)
+        np.testing.assert_array_equal(state.shift_pending, want["shift_pending"])
+        d0 = np.linalg.norm(args[3] - args[2], axis=-1).max()
+        scale = {"shift_threshold": d0, "shift_candidates": goals.shift_range,
+                 "goal_candidates": goals.circle_radius + 1.5 * goals.noise_per_v_pref}  # fmt: skip
+        for f, sc in scale.items():
+            got = getattr(state, f)
+            assert got.dtype == want[f].dtype and got.shape == want[f].shape, f
+            np.testing.assert_allclose(got, want[f], rtol=4 * eps, atol=4 * eps * sc, err_msg=f)
+        if shifts:  # both ends of the bounded map were reached
+            assert {1, s} <= set(state.shift_pending.sum(axis=2).ravel().tolist())
+
+
+@pytest.mark.parametrize("pre", [0, 1])
+@pytest.mark.parametrize("bitgen", [np.random.PCG64, np.random.MT19937, np.random.Philox,
+                                    np.random.SFC64])  # fmt: skip
+def test_goal_draws_advance_the_generator_by_the_documented_count(bitgen, pre):
+    """Drawing B episodes of pools advances any bit generator by exactly B·count raw outputs
+    and touches nothing else of it (a buffered 32-bit half, ``pre`` odd, is kept)."""
+    goals = GoalDynamics(goal_shifts=True, end_goal_changes=True, max_goal_shifts=3)
+    for n, b in [(10, 8), (3, 1), (0, 2)]:
+        drawn, twin = np.random.Generator(bitgen(5)), np.random.Generator(bitgen(5))
+        drawn.integers(0, 9, size=pre), twin.integers(0, 9, size=pre)
+        initial_state(*goal_args(b, n, 1), CrowdConfig(goals=goals), drawn)
+        twin.bit_generator.random_raw(b * goal_draw_count(n, goals))
+        if bitgen is np.random.PCG64:
+            assert drawn.bit_generator.state == twin.bit_generator.state
+        assert drawn.integers(0, 2**31, 3).tolist() == twin.integers(0, 2**31, 3).tolist()
+        assert drawn.random(3).tolist() == twin.random(3).tolist()
+
+
+def test_goal_batch_equals_single_episodes_drawn_in_order():
+    """A batch of B episodes has the pools of B single-episode states drawn one after another
+    from the same generator, which ends in the same state."""
+    goals = GoalDynamics(goal_shifts=True, end_goal_changes=True, max_goal_shifts=3)
+    args = goal_args(6, 7, 2)
+    batch_rng, single_rng = np.random.default_rng(9), np.random.default_rng(9)
+    batch = initial_state(*args, CrowdConfig(goals=goals), batch_rng)
+    for k in range(6):
+        one = initial_state(*[a[k : k + 1] for a in args], CrowdConfig(goals=goals), single_rng)
+        for f in GOAL_FIELDS:
+            np.testing.assert_array_equal(getattr(batch, f)[k : k + 1], getattr(one, f), f)
+    assert batch_rng.bit_generator.state == single_rng.bit_generator.state
+
+
+def test_goal_draws_stay_in_their_ranges_and_reach_every_shift_count():
+    """n_shifts takes every value 1..S with frequency near 1/S; offsets lie in [−r, r), the
+    thresholds in [0, d0], the new goals within √2·noise of the ring of radius R."""
+    goals = GoalDynamics(goal_shifts=True, end_goal_changes=True, max_goal_shifts=4)
+    args = goal_args(50, 20, 3)
+    state = initial_state(*args, CrowdConfig(goals=goals), np.random.default_rng(4))
+    n_shifts = state.shift_pending.sum(axis=2)
+    assert np.all(state.shift_pending == (np.arange(4) < n_shifts[..., None]))
+    counts = np.bincount(n_shifts.ravel(), minlength=5)
+    assert counts[0] == 0 and np.all(np.abs(counts[1:] / n_shifts.size - 0.25) < 0.05), counts
+    r = goals.shift_range
+    assert np.all(state.shift_candidates >= -r) and np.all(state.shift_candidates < r)
+    assert state.shift_candidates.min() < -0.99 * r and state.shift_candidates.max() > 0.99 * r
+    d0 = np.linalg.norm(args[3] - args[2], axis=-1)
+    assert np.all(state.shift_threshold >= 0) and np.all(state.shift_threshold <= d0[..., None])
+    radius = np.linalg.norm(state.goal_candidates, axis=-1)
+    noise = np.sqrt(2) * goals.noise_per_v_pref * args[4][:, :, None, None]
+    assert np.all(np.abs(radius - goals.circle_radius) <= noise)
+    angles = np.arctan2(state.goal_candidates[..., 1], state.goal_candidates[..., 0])
+    assert np.histogram(angles, bins=8, range=(-np.pi, np.pi))[0].min() > 0
 
 
 @pytest.mark.parametrize("replace", [False, True])

@@ -398,3 +398,72 @@ def test_distinct_windows_groups_bitwise_equal_inputs(hashes):
     np.testing.assert_array_equal(valid[first][inverse], valid)
     none, _ = module.distinct_windows(history[:0], valid[:0])
     assert none.shape == (0,)
+
+
+def _numpy_complex_products_are_fused() -> bool:
+    """Whether numpy's complex multiply uses fused multiply-adds here (its SIMD loops do)."""
+    x = np.random.default_rng(0).normal(size=(4, 256))
+    a, b = x[0] + 1j * x[1], x[2] + 1j * x[3]
+    return bool(np.any((a * b).real != a.real * b.real - a.imag * b.imag))
+
+
+def test_compiled_model_input_equals_the_numpy_reference():
+    """``model_input`` (one compiled pass) gives the values of ``model_input_reference``: bit for
+    bit where numpy's complex loops are fused (this project's machines), else within rounding;
+    invalid entries may hold NaN, agents may stand still or have no valid frame."""
+    from icp_pipeline.predict.transformer import model_input, model_input_reference
+
+    exact = _numpy_complex_products_are_fused()
+    rng = np.random.default_rng(1)
+    for k in range(120):
+        b, a = rng.integers(1, 15), rng.integers(1, 12)
+        h = rng.normal(0, 3, (b, a, T_OBS, 2))
+        if k % 3 == 0:  # smooth motion: near-cancelling cross products
+            h[..., 1:, :] = h[..., :1, :] + np.cumsum(rng.normal(0, 0.2, (b, a, 4, 2)), axis=-2)
+        if k % 5 == 0:
+            h[:, :, 3:] = h[:, :, 2:3]  # standing still
+        v = np.ones((b, a, T_OBS), bool) if k % 4 == 0 else rng.random((b, a, T_OBS)) < 0.6
+        h[~v] = np.where(rng.random(h[~v].shape) < 0.3, np.nan, h[~v])
+        (got, got_cv), (want, want_cv) = model_input(h, v), model_input_reference(h, v)
+        for field in got._fields:
+            x, y = getattr(got, field), getattr(want, field)
+            assert x.dtype == y.dtype and x.shape == y.shape, field
+            if exact:
+                assert torch.equal(x, y), field
+            else:
+                torch.testing.assert_close(x, y, rtol=1e-6, atol=1e-7)
+        if exact:
+            np.testing.assert_array_equal(got_cv, want_cv)
+        else:
+            np.testing.assert_allclose(got_cv, want_cv, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="history"):
+        h, v = np.zeros((1, 2, T_OBS, 2)), np.ones((1, 2, T_OBS), bool)
+        h[0, 1, 2, 0] = np.inf
+        model_input(h, v)
+
+
+def test_compiled_inference_equals_the_float64_forward(perturbed_model):
+    """``infer`` (pair stages compiled) is the training ``forward``: within 5e-6 m of forward
+    evaluated in float64, on scenes with absent and partly observed agents, one agent to 21."""
+    from copy import deepcopy
+
+    from icp_pipeline.predict.transformer import ModelInput, model_input
+
+    def widen(x: torch.Tensor) -> torch.Tensor:
+        if x.is_complex():
+            return x.to(torch.complex128)
+        return x.double() if x.is_floating_point() else x
+
+    double = deepcopy(perturbed_model).double()
+    rng = np.random.default_rng(5)
+    for b, a in ((1, 1), (1, 11), (112, 11), (9, 21)):
+        history = rng.normal(0, 3, (b, a, 1, 2)) + np.cumsum(rng.normal(0, 0.3, (b, a, 5, 2)), 2)
+        valid = rng.random((b, a, T_OBS)) < 0.8
+        valid[:, a // 2] = False  # an absent agent
+        inputs, _ = model_input(history, valid)
+        wide = ModelInput(*(widen(x) for x in inputs))
+        with torch.no_grad():
+            want = double(wide)
+        got = perturbed_model.infer(inputs)
+        assert got.dtype == torch.float32 and got.shape == want.shape == (b, a - 1, T_PRED, 2)
+        torch.testing.assert_close(got.double(), want, rtol=0, atol=5e-6)
