@@ -5,17 +5,26 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-fast lint bench results clean
+.PHONY: setup demo test test-fast lint bench results lock clean
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml
+# The numerics contract: every package at the version requirements.lock pins (torch's CPU build
+# from this machine's disk: an unpinned torch could pull a CUDA build), the project without
+# resolving anything more.
+$(STAMP): pyproject.toml requirements.lock
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	# CPU build from this machine's disk; an unpinned torch could pull a CUDA build.
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet pip==26.3.1
+	$(PY) -m pip install --quiet -r requirements.lock
+	$(PY) -m pip install --quiet --no-deps -e .
 	touch $(STAMP)
+
+# Re-resolve the dependencies of pyproject.toml in a scratch venv and write requirements.lock.
+lock:
+	rm -rf .venv-lock && $(PYTHON) -m venv .venv-lock
+	.venv-lock/bin/pip install --quiet pip==26.3.1 torch==2.13.0 && .venv-lock/bin/pip install --quiet '.[dev]'
+	(sed -n 1,2p requirements.lock; .venv-lock/bin/pip freeze --exclude-editable | grep -v '^icp.pipeline' | sort -f) > requirements.lock.new
+	mv requirements.lock.new requirements.lock && rm -rf .venv-lock
 
 demo: $(STAMP)
 	$(PY) -m icp_pipeline

@@ -8,6 +8,8 @@ last, BENCH_GRID=0 skips it). Outputs go to a temporary folder, removed afterwar
 
 from __future__ import annotations
 
+import icp_pipeline  # noqa: F401  (first: the numerics contract pins numpy and BLAS)
+
 import argparse
 import resource
 import subprocess

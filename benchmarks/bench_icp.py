@@ -14,6 +14,8 @@ with the calibration simulating the plan's first K steps only, on the same episo
 
 from __future__ import annotations
 
+import icp_pipeline  # noqa: F401  (first: the numerics contract pins numpy and BLAS)
+
 import argparse
 import gc
 import time

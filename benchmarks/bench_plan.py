@@ -27,6 +27,8 @@ at similar load.
 
 from __future__ import annotations
 
+import icp_pipeline  # noqa: F401  (first: the numerics contract pins numpy and BLAS)
+
 import os
 
 import numpy as np

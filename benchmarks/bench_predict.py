@@ -11,6 +11,8 @@ Run: .venv/bin/python benchmarks/bench_predict.py [--rounds 5]
 
 from __future__ import annotations
 
+import icp_pipeline  # noqa: F401  (first: the numerics contract pins numpy and BLAS)
+
 import argparse
 
 import numpy as np

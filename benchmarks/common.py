@@ -7,6 +7,8 @@ machine's load average: the machine is shared, and timings taken under load are 
 
 from __future__ import annotations
 
+import icp_pipeline  # noqa: F401  (first: the numerics contract pins numpy and BLAS)
+
 import os
 import time
 from collections.abc import Callable

@@ -7,10 +7,16 @@ import runpy
 import sys
 from pathlib import Path
 
+from icp_pipeline import numerics  # first: the numerics contract pins numpy and BLAS
+
 HERE = Path(__file__).resolve().parent
 
 if __name__ == "__main__":
     sys.path.insert(0, str(HERE))  # the scripts import benchmarks/common.py as a sibling
+    machine = numerics.effective()
+    print(f"machine: {numerics.summary(machine)}")
+    for line in numerics.breaches(machine):
+        print(f"outside the numerics contract: {line}")
     scripts = sorted(p for p in HERE.glob("bench_*.py") if p.name != "bench_grid.py")
     if os.environ.get("BENCH_GRID", "1") != "0":
         scripts.append(HERE / "bench_grid.py")

@@ -2,6 +2,8 @@
 
 from pathlib import Path
 
+import icp_pipeline  # noqa: F401, I001  (first: the numerics contract pins numpy and BLAS)
+
 import numpy as np
 import pytest
 

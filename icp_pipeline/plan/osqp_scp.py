@@ -123,6 +123,10 @@ class _OsqpSubproblem:
             polishing=config.solver.osqp_polishing,
             warm_starting=True,
             rho=_RHO,
+            # rho adapted every 50 ADMM iterations (OSQP's default mode 1), never by measured
+            # time (mode 2): iterates that depended on the clock would not reproduce
+            adaptive_rho=1,
+            adaptive_rho_interval=50,
             # The rows are already unit-scaled. OSQP's Ruiz scaling cost ~25 % more ADMM
             # iterations here, and it is recomputed at every matrix update, round-tripping the
             # stored data through unscale / rescale: results then drift with call history.
