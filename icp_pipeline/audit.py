@@ -2,6 +2,12 @@
 
 Checks, reporting every finding by the file or case it concerns:
 
+- the numerics each case recorded (``provenance/NNNNN.json``: ``numerics``,
+  ``numerics_breaches``) against this process's (``numerics.differences``): when they differ
+  beyond the numerics contract, or a case was computed under numerics that break it
+  (``allow_mixed_numerics=true``), this is said first, naming the fields, and the re-executed
+  cases are compared statistically (below) instead of bit for bit; a case with recorded
+  breaches gets a warning line of its own;
 - every artefact against the manifest's SHA-256 (none missing, none unlisted), the manifest's
   identity hash against config.yaml and its provenance summary against the per-case records;
 - every case of the configuration finished: its provenance readable, every file it lists
@@ -10,17 +16,32 @@ Checks, reporting every finding by the file or case it concerns:
 - the code and package versions recorded per case against the running ones (a difference is a
   warning naming the version, e.g. "commit", not a failure);
 - a re-execution of the cases — all of them, or a random sample of K drawn with seed S — from the
-  stored configuration and seeds, compared exactly with the stored row, steps and MCAP content
-  (wall-clock timings excepted).
+  stored configuration and seeds. Where the numerics match, it is compared exactly with the
+  stored row, steps and MCAP content (wall-clock timings excepted). Where they differ, the run
+  is statistically equivalent when, for every metric column of cases.parquet (success,
+  collision, timeout, nt, pl, itr, sd, cr, cr_tau*, min_dist and the counters behind them;
+  timings excepted), the 95 % paired t-interval of the mean per-case difference
+  (re-executed − stored) lies within ± that metric's tolerance, declared in
+  icp_pipeline/audit_tolerances.yaml; the identity columns (configuration, case) must still be
+  equal, steps and MCAP content are not compared. Cases whose numerics match count with their
+  (exact, verified) zero differences; each must still reproduce bit for bit.
 
-Exit status 0 when everything matches (warnings allowed), 1 on any mismatch or missing artefact,
-2 on unusable input (a missing folder, an unreadable config.yaml, a bad argument), with a
-message naming the file or the argument.
+Exit status:
+
+  0  bit-exact: the numerics match the contract's and every re-executed case reproduces bit
+     for bit, every artefact intact (warnings allowed);
+  3  statistically equivalent: numerics differ beyond the contract (or breach it), every
+     metric's interval lies within its tolerance, nothing is damaged or missing;
+  1  differs or damaged: a mismatch where bit-exactness is expected, an interval outside its
+     tolerance (or a metric without one), a damaged, missing or unlisted artefact;
+  2  unusable input: a missing folder, an unreadable config.yaml or tolerance file, a bad
+     argument, with a message naming the file or the argument.
 """
 
 from __future__ import annotations
 
 import argparse
+import fnmatch
 import functools
 import json
 import math
@@ -31,7 +52,9 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import yaml
 
+from icp_pipeline import numerics
 from icp_pipeline.instantiate import ConfigError, build_components
 from icp_pipeline.job import JobSpec
 from icp_pipeline.jobdir import TABLES, JobFolder, JobFolderError, expected_logs, read_parquet
@@ -46,16 +69,57 @@ from icp_pipeline.record.manifest import (
 from icp_pipeline.record.mcap_log import McapRecorder, mcap_content_hash
 
 TIMING_COLUMNS = ("wall_time", "plan_time_mean")
+# Shipped as package data (pyproject: "*" = ["*.yaml"]); beside this module rather than in
+# conf/, where every folder is a Hydra config group a job could select.
+TOLERANCES = Path(__file__).with_name("audit_tolerances.yaml")
+CONFIDENCE = 0.95
+BIT_EXACT, DIFFERS, UNUSABLE, EQUIVALENT = 0, 1, 2, 3  # exit statuses (module docstring)
 
 
 class AuditInputError(ValueError):
     """A job folder the audit cannot start on; the message names the file or argument."""
 
 
+@dataclass(frozen=True)
+class MetricInterval:
+    """The paired comparison of one metric column over the re-executed cases.
+
+    ``pairs``: cases where both values are defined (NaN marks an undefined metric, e.g. NT of
+    a failed case), over which ``mean`` and the 95 % interval [``low``, ``high``] of the mean
+    difference (re-executed − stored, the metric's unit) are taken (NaN below 2 pairs);
+    ``one_sided``: cases where only one of the two is defined (shown; the change of
+    definedness is itself a metric: success for NT/PL/ITR, n_intrusion for SD)."""
+
+    metric: str
+    tolerance: float | None
+    pairs: int
+    one_sided: int
+    mean: float
+    low: float
+    high: float
+
+    @property
+    def verdict(self) -> str:
+        """'within', 'outside', 'no tolerance', 'not tested' (fewer than 2 pairs, none beyond
+        the tolerance) or 'undefined' (in every case, on both sides)."""
+        if self.tolerance is None:
+            return "no tolerance"
+        if self.pairs == 0 and self.one_sided == 0:
+            return "undefined"
+        if self.pairs < 2:
+            return "outside" if abs(self.mean) > self.tolerance else "not tested"
+        inside = -self.tolerance <= self.low and self.high <= self.tolerance
+        return "within" if inside else "outside"
+
+
 @dataclass
 class AuditReport:
     """What was checked, every mismatch (``problems``: the audit fails) and every version
-    difference (``warnings``: reported only)."""
+    difference (``warnings``: reported only). ``numerics``: the contract fields in which the
+    recorded numerics differ from this process's, one line each naming the cases;
+    ``statistical``: the audit compares statistically (numerics differ or were breached);
+    ``intervals`` then holds one comparison per metric and ``identical`` the re-executed cases
+    that reproduced bit for bit all the same."""
 
     job_dir: Path
     checked_files: int = 0
@@ -65,26 +129,100 @@ class AuditReport:
     sample: str = "all"
     problems: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    numerics: list[str] = field(default_factory=list)
+    numerics_fields: list[str] = field(default_factory=list)
+    breached_cases: list[int] = field(default_factory=list)
+    statistical: bool = False
+    intervals: list[MetricInterval] = field(default_factory=list)
+    identical: list[int] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
         return not self.problems
 
+    @property
+    def status(self) -> int:
+        """The exit status: BIT_EXACT, EQUIVALENT or DIFFERS (module docstring)."""
+        if self.problems:
+            return DIFFERS
+        return EQUIVALENT if self.statistical else BIT_EXACT
+
+    def numerics_reason(self) -> str:
+        """'numerics differ: blas, glibc; contract breached in case 3', or ''."""
+        parts = []
+        if self.numerics_fields:
+            parts.append(f"numerics differ: {', '.join(self.numerics_fields)}")
+        if self.breached_cases:
+            parts.append(f"numerics contract breached in {_cases_text(self.breached_cases)}")
+        return "; ".join(parts)
+
     def render(self) -> str:
-        lines = [
-            f"job folder: {self.job_dir}",
+        lines = [f"job folder: {self.job_dir}"]
+        lines += self.render_numerics()
+        lines += [
             f"artefacts checked against the manifest: {self.checked_files}",
             f"cases finished: {len(self.finished_cases)} of {self.expected_cases}",
             f"cases re-executed ({self.sample}): {len(self.checked_cases)} {self.checked_cases}",
         ]
         lines += [f"WARNING: {w}" for w in self.warnings]
         lines += [f"MISMATCH: {p}" for p in self.problems]
-        if self.ok:
-            extra = f" ({len(self.warnings)} warning(s) above)" if self.warnings else ""
-            lines.append(f"audit passed: the run reproduces{extra}")
-        else:
-            lines.append(f"audit failed: {len(self.problems)} problem(s)")
+        if self.statistical and self.intervals:
+            lines += render_intervals(self.intervals, len(self.checked_cases))
+        lines.append(self.final_line())
         return "\n".join(lines)
+
+    def render_numerics(self) -> list[str]:
+        """The numerics finding, said before every other: the differing contract fields and
+        the cases computed under breached numerics (each also a warning)."""
+        if not self.statistical:
+            return []
+        how = "the re-executed cases are compared statistically, not bit for bit"
+        if self.numerics:
+            lines = [f"NUMERICS: numerics differ beyond the contract ({how}):"]
+            lines += [f"  {line}" for line in self.numerics]
+        else:
+            lines = [f"NUMERICS: numerics breach the contract ({how}):"]
+        if self.breached_cases:
+            lines.append(f"  contract breached when computed: {_cases_text(self.breached_cases)}")
+        return lines
+
+    def final_line(self) -> str:
+        if self.problems:
+            outside = [i.metric for i in self.intervals if i.verdict in ("outside", "no tolerance")]
+            named = f"; metric(s) outside their tolerance: {', '.join(outside)}" if outside else ""
+            reason = f" ({self.numerics_reason()})" if self.statistical else ""
+            return f"audit FAILED: {len(self.problems)} problem(s){named}{reason}"
+        warned = f"{len(self.warnings)} warning(s) above" if self.warnings else ""
+        if not self.statistical:
+            return "audit passed: the run reproduces bit for bit" + (
+                f" ({warned})" if warned else ""
+            )
+        same = f"{len(self.identical)} of {len(self.checked_cases)} re-executed cases identical"
+        return (
+            f"audit passed: statistically equivalent ({self.numerics_reason()}; {same} bit for "
+            f"bit{'; ' + warned if warned else ''})"
+        )
+
+
+def _cases_text(cases: list[int]) -> str:
+    shown = ", ".join(str(k) for k in cases[:8])
+    return f"case{'s' if len(cases) > 1 else ''} {shown}{', ...' if len(cases) > 8 else ''}"
+
+
+def render_intervals(intervals: list[MetricInterval], cases: int) -> list[str]:
+    """The per-metric comparison as a small table (one line per metric, the metric's unit)."""
+    lines = [
+        f"statistical comparison over {cases} re-executed case(s): mean difference "
+        f"re-executed − stored with its {CONFIDENCE * 100:g} % paired t-interval",
+        f"  {'metric':<20} {'tolerance':>9} {'pairs':>5} {'mean':>10}  {'interval':<22} verdict",
+    ]
+    for i in intervals:
+        tol = "-" if i.tolerance is None else f"±{i.tolerance:g}"
+        mean = "-" if math.isnan(i.mean) else f"{i.mean:+.3g}"
+        span = "-" if math.isnan(i.low) else f"[{i.low:+.3g}, {i.high:+.3g}]"
+        verdict = i.verdict + (f" ({i.one_sided} one-sided)" if i.one_sided else "")
+        lines.append(f"  {i.metric:<20} {tol:>9} {i.pairs:>5} {mean:>10}  {span:<22} {verdict}")
+    return lines
 
 
 # --------------------------------------------------------------------------- loading
@@ -219,6 +357,91 @@ def check_versions(folder: JobFolder, finished: list[int], report: AuditReport) 
         report.warnings.append(f"{line} (results may differ; the re-execution decides)")
 
 
+# --------------------------------------------------------------------------- numerics
+
+
+def recorded_breaches(record: dict) -> list[str]:
+    """The contract breaches of a case's provenance: those it recorded (``numerics_breaches``,
+    kept under ``allow_mixed_numerics=true``) and any its recorded numerics show."""
+    kept = record.get("numerics_breaches")
+    found = [str(b) for b in kept] if isinstance(kept, list) else []
+    if kept is not None and not isinstance(kept, list):
+        found.append(f"numerics_breaches: not a list ({kept!r})")
+    recorded = record.get("numerics")
+    if isinstance(recorded, dict):
+        try:
+            found += [b for b in numerics.breaches(recorded) if b not in found]
+        except (KeyError, TypeError, AttributeError):
+            found.append("numerics: the record is malformed")
+    return found
+
+
+def check_numerics(folder: JobFolder, cases: list[int], report: AuditReport) -> set[int]:
+    """The recorded numerics of ``cases`` against this process's: fills ``report.numerics``
+    (each differing contract field with the cases it concerns), warns per case computed under
+    breached numerics and of this process's own breaches, and sets ``report.statistical``.
+    Returns the cases that cannot be expected to reproduce bit for bit. A case whose
+    provenance is unreadable (reported with the case) is expected to."""
+    current = running_provenance()["numerics"]
+    own = numerics.breaches(current)
+    if own:
+        report.warnings.append(
+            f"this process breaks the numerics contract ({'; '.join(own)}): start the audit "
+            "afresh with python -m icp_pipeline.audit"
+        )
+    by_line: dict[str, list[int]] = {}
+    differing = set()
+    for case in cases:
+        try:
+            record = folder.read_provenance(case)
+        except JobFolderError:
+            continue
+        lines = numerics.differences(record.get("numerics"), current)
+        breached = recorded_breaches(record)
+        for line in lines:
+            by_line.setdefault(line, []).append(case)
+        if breached:
+            report.breached_cases.append(case)
+            report.warnings.append(
+                f"case {case}: computed under numerics that break the contract, so never "
+                f"bit-exact: {'; '.join(breached)}"
+            )
+        if lines or breached:
+            differing.add(case)
+    report.numerics = [f"{line} ({_cases_text(found)})" for line, found in by_line.items()]
+    report.numerics_fields = list(dict.fromkeys(line.split(":")[0] for line in by_line))
+    report.statistical = bool(differing)
+    return differing
+
+
+def load_tolerances(path: Path = TOLERANCES) -> dict[str, float]:
+    """Tolerance per metric column name or fnmatch pattern (the metric's unit), from ``path``;
+    AuditInputError naming the file when it is missing or not such a mapping."""
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        raise AuditInputError(f"{path}: not a readable tolerance file ({err})") from None
+    if not isinstance(data, dict) or not data:
+        raise AuditInputError(f"{path}: not a mapping of metric to tolerance")
+    tolerances = {}
+    for key, value in data.items():
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+            raise AuditInputError(f"{path}: tolerance of {key!r} must be a number >= 0, got "
+                                  f"{value!r}")  # fmt: skip
+        tolerances[str(key)] = float(value)
+    return tolerances
+
+
+def tolerance_for(metric: str, tolerances: dict[str, float]) -> float | None:
+    """The tolerance of column ``metric``: its own key, else the first pattern it matches."""
+    if metric in tolerances:
+        return tolerances[metric]
+    for pattern, value in tolerances.items():
+        if fnmatch.fnmatchcase(metric, pattern):
+            return value
+    return None
+
+
 # --------------------------------------------------------------------------- re-execution
 
 
@@ -232,26 +455,25 @@ def _same(a, b) -> bool:
     return bool(a == b)
 
 
-def compare_rows(case: int, stored: dict, fresh: dict, report: AuditReport) -> None:
-    for key in sorted(set(stored) | set(fresh)):
-        if key in TIMING_COLUMNS:
-            continue
-        if key not in stored or key not in fresh or not _same(stored[key], fresh[key]):
-            report.problems.append(
-                f"case {case}: {key} stored {stored.get(key)!r}, re-executed {fresh.get(key)!r}"
-            )
+def row_problems(case: int, stored: dict, fresh: dict) -> list[str]:
+    """Every column (timings excepted) in which two rows of the cases table differ."""
+    return [
+        f"case {case}: {key} stored {stored.get(key)!r}, re-executed {fresh.get(key)!r}"
+        for key in sorted(set(stored) | set(fresh))
+        if key not in TIMING_COLUMNS
+        and (key not in stored or key not in fresh or not _same(stored[key], fresh[key]))
+    ]
 
 
-def compare_steps(
-    case: int, stored: pd.DataFrame, fresh: pd.DataFrame, report: AuditReport
-) -> None:
+def steps_problems(case: int, stored: pd.DataFrame, fresh: pd.DataFrame) -> list[str]:
+    """How two steps tables differ (their ``time_*`` columns excepted); empty when equal."""
     keep = [c for c in stored.columns if not c.startswith("time_")]
     if list(fresh.columns) != list(stored.columns) or len(fresh) != len(stored):
-        report.problems.append(f"case {case}: steps table shape differs")
-        return
+        return [f"case {case}: steps table shape differs"]
     if not stored[keep].equals(fresh[keep]):
         changed = [c for c in keep if not stored[c].equals(fresh[c])]
-        report.problems.append(f"case {case}: steps differ from the stored steps ({changed})")
+        return [f"case {case}: steps differ from the stored steps ({changed})"]
+    return []
 
 
 def _through_parquet(frame: pd.DataFrame, tmp: str) -> pd.DataFrame:
@@ -284,8 +506,15 @@ def sample_cases(candidates: list[int], k: int | None, seed: int) -> list[int]:
     return sorted(int(c) for c in rng.choice(candidates, size=k, replace=False))
 
 
-def reexecute(folder, spec, components, cases: list[int], report: AuditReport) -> None:
+def reexecute(
+    folder, spec, components, cases: list[int], differing: set[int], report: AuditReport
+) -> list[tuple[int, dict, dict]]:
+    """Re-execute ``cases`` and compare each bit for bit with its stored row, steps and MCAP
+    content: a difference is a problem unless the case is among ``differing`` (its numerics
+    differ from this process's). Returns (case, stored row, re-executed row) per case
+    re-executed, rows as column -> value with the stored tables' dtypes."""
     factory = _mcap_factory(spec, components)
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for k in cases:
             try:
@@ -303,16 +532,121 @@ def reexecute(folder, spec, components, cases: list[int], report: AuditReport) -
                                        f"{err})")  # fmt: skip
                 continue
             report.checked_cases.append(k)
-            compare_rows(k, stored_row, _through_parquet(row, tmp).iloc[0].to_dict(), report)
-            compare_steps(k, stored_steps, _through_parquet(steps, tmp), report)
+            fresh_row = _through_parquet(row, tmp).iloc[0].to_dict()
+            rows.append((k, stored_row, fresh_row))
+            found = row_problems(k, stored_row, fresh_row)
+            found += steps_problems(k, stored_steps, _through_parquet(steps, tmp))
             if stored_log.exists():
                 try:
                     same = mcap_content_hash(stored_log) == mcap_content_hash(recorders[0].path)
-                except ValueError as err:  # McapLogError names the file
+                except ValueError as err:  # McapLogError names the file: damage, not numerics
                     report.problems.append(f"case {k}: {err}")
                     continue
                 if not same:
-                    report.problems.append(f"case {k}: MCAP log content differs")
+                    found.append(f"case {k}: MCAP log content differs")
+            if not found:
+                report.identical.append(k)
+            elif k not in differing:
+                report.problems.extend(found)
+    return rows
+
+
+# --------------------------------------------------------------------------- statistics
+
+
+def paired_interval(differences: np.ndarray) -> tuple[float, float, float]:
+    """Mean of the per-case differences (n,) and its two-sided ``CONFIDENCE`` Student-t
+    interval, mean ± t_{n-1} · s / √n; the interval is NaN below 2 differences (the mean too
+    for none).
+
+    A t-interval rather than the project's percentile bootstrap (``analysis.stats``): an audit
+    often re-executes a handful of cases, where the percentile bootstrap is too narrow (its
+    half-width is about z · s · √((n−1)/n) / √n against t_{n−1} · s / √n: half of it at n = 4),
+    which would let a sample look equivalent too easily — for an equivalence verdict the wider
+    interval errs on the safe side. It is also exact without a seed (the same folder gives the
+    same verdict), and the two agree once n is in the tens."""
+    from scipy import stats
+
+    d = np.asarray(differences, dtype=np.float64)
+    n = len(d)
+    if n < 2:
+        return (float(d[0]) if n else math.nan), math.nan, math.nan
+    mean = float(d.mean())
+    half = float(stats.t.ppf(0.5 + CONFIDENCE / 2, n - 1) * d.std(ddof=1) / math.sqrt(n))
+    return mean, mean - half, mean + half
+
+
+def _number(v) -> bool:
+    return _missing(v) or isinstance(v, bool | int | float | np.bool_ | np.integer | np.floating)
+
+
+def metric_columns(rows: list[tuple[int, dict, dict]], exact: set[str]) -> list[str]:
+    """The metric columns of the cases table: every column of the rows (stored or re-executed)
+    but the ``exact`` ones and the timings whose values are numbers or bools. ``outcome`` (a
+    string) is left out: its content is the success, collision and timeout columns."""
+    names = list(dict.fromkeys(key for _, stored, fresh in rows for key in (*stored, *fresh)))
+    return [
+        name
+        for name in names
+        if name not in exact
+        and name not in TIMING_COLUMNS
+        and all(_number(row.get(name)) for _, stored, fresh in rows for row in (stored, fresh))
+    ]
+
+
+def metric_interval(
+    metric: str, rows: list[tuple[int, dict, dict]], tolerance: float | None
+) -> MetricInterval:
+    """The paired comparison of ``metric`` over ``rows`` (a column missing from a row counts
+    as undefined there; bools as 0/1)."""
+    stored = np.array([np.nan if _missing(s.get(metric)) else float(s[metric]) for _, s, _ in rows])
+    fresh = np.array([np.nan if _missing(f.get(metric)) else float(f[metric]) for _, _, f in rows])
+    both = ~np.isnan(stored) & ~np.isnan(fresh)
+    one_sided = int(np.count_nonzero(np.isnan(stored) != np.isnan(fresh)))
+    mean, low, high = paired_interval(fresh[both] - stored[both])
+    return MetricInterval(metric, tolerance, int(both.sum()), one_sided, mean, low, high)
+
+
+def compare_statistically(
+    rows: list[tuple[int, dict, dict]], spec: JobSpec, report: AuditReport
+) -> None:
+    """The statistical comparison of the re-executed cases (module docstring): the identity
+    columns equal, every metric's interval within its tolerance (``report.intervals``)."""
+    exact = {*spec.identity_table.column_names, "case"}
+    for case, stored, fresh in rows:
+        report.problems.extend(
+            f"case {case}: {key} stored {stored.get(key)!r}, re-executed {fresh.get(key)!r}"
+            for key in sorted(exact)
+            if not _same(stored.get(key), fresh.get(key))
+        )
+    if len(rows) < 2:
+        report.problems.append(
+            f"the statistical comparison needs at least 2 re-executed cases, {len(rows)} were "
+            "(re-execute more with --cases K, or audit on a machine with the recorded numerics)"
+        )
+        return
+    tolerances = load_tolerances()
+    for metric in metric_columns(rows, exact):
+        found = metric_interval(metric, rows, tolerance_for(metric, tolerances))
+        report.intervals.append(found)
+        if found.verdict == "no tolerance":
+            report.problems.append(f"{metric}: no tolerance declared in {TOLERANCES}")
+        elif found.verdict == "outside" and found.pairs >= 2:
+            report.problems.append(
+                f"{metric}: re-executed − stored {found.mean:+.4g}, its {CONFIDENCE * 100:g} % "
+                f"interval [{found.low:+.4g}, {found.high:+.4g}] over {found.pairs} cases is "
+                f"not within ±{found.tolerance:g}"
+            )
+        elif found.verdict == "outside":
+            report.problems.append(
+                f"{metric}: re-executed − stored {found.mean:+.4g} in the one case where it "
+                f"is defined, beyond ±{found.tolerance:g}"
+            )
+        elif found.verdict == "not tested":
+            report.warnings.append(
+                f"{metric}: defined on both sides in {found.pairs} re-executed case(s), too few "
+                "for an interval (not tested)"
+            )
 
 
 # --------------------------------------------------------------------------- entry
@@ -328,15 +662,20 @@ def audit(job_dir: Path, max_cases: int | None = None, seed: int = 0) -> AuditRe
     check_manifest(folder, spec, finished, report)
     check_merged(folder, finished, report)
     check_versions(folder, finished, report)
-    candidates = [
-        k
-        for k in sorted(set(spec.case_ids) | set(folder.stored_cases()))
-        if all(folder.case_file(t, k).is_file() for t in TABLES)
-    ]
+    cases = sorted(set(spec.case_ids) | set(folder.stored_cases()))
+    differing = check_numerics(folder, cases, report)
+    candidates = [k for k in cases if all(folder.case_file(t, k).is_file() for t in TABLES)]
     chosen = sample_cases(candidates, max_cases, seed)
     if max_cases is not None and len(chosen) < len(candidates):
         report.sample = f"a sample of {max_cases} of {len(candidates)}, seed {seed}"
-    reexecute(folder, spec, components, chosen, report)
+    rows = reexecute(folder, spec, components, chosen, differing, report)
+    if report.statistical:
+        if not differing & set(report.checked_cases):
+            report.warnings.append(
+                "no re-executed case is one whose numerics differ: the statistical comparison "
+                "rests on cases computed under this process's numerics"
+            )
+        compare_statistically(rows, spec, report)
     return report
 
 
@@ -387,16 +726,16 @@ def main(argv: list[str] | None = None) -> int:
         if message.startswith("JOB:"):
             parser.error(message)
         print(f"error: {message}", file=sys.stderr)
-        return 2
+        return UNUSABLE
     except Exception as error:  # a damaged folder must never end in a traceback
         print(
             f"error: {args.job_dir}: the audit could not continue ({type(error).__name__}: "
             f"{error})",
             file=sys.stderr,
         )
-        return 2
+        return UNUSABLE
     print(report.render())
-    return 0 if report.ok else 1
+    return report.status
 
 
 if __name__ == "__main__":
