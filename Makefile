@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-fast lint bench results lock clean
+.PHONY: setup demo test test-fast lint bench results reference lock clean
 
 setup: $(STAMP)
 
@@ -62,6 +62,17 @@ results: $(STAMP)
 	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/windows --out docs/results --only windows
 	rm -f docs/results/*.ipynb docs/results/*/*.ipynb
 	$(PY) -m icp_pipeline.analysis.stamp docs/results --runs $(RESULTS_RUNS)
+
+# The job folders the test suite audits bit for bit (tests/integration/test_reference_runs.py):
+# regenerate them, and say so in the commit, only when a change of results is intended.
+REFERENCE = tests/reference_runs
+reference: $(STAMP)
+	rm -rf $(REFERENCE)
+	$(PY) -m icp_pipeline -m method=icp predictor=transformer humans=6 cases=2 record=mcap \
+		progress=false name=reference hydra.sweep.dir=$(REFERENCE)
+	$(PY) -m icp_pipeline -m method=offcp,aicp predictor=transformer humans=6 cases=1 \
+		record=none progress=false name=reference hydra.sweep.dir=$(REFERENCE)
+	rm -rf $(REFERENCE)/multirun.yaml $(REFERENCE)/*/.locks $(REFERENCE)/*/icp_pipeline.log
 
 clean:
 	rm -rf $(VENV) build *.egg-info icp_pipeline/__pycache__/numba-*

@@ -70,20 +70,22 @@ def _bits_to_float(typingctx, bits):
 _LOG2E = 1.4426950408889634
 _LN2_HI = 0.6931471803691238  # ln 2 split so that n·_LN2_HI is exact for |n| < 2**20
 _LN2_LO = 1.9082149292705877e-10
-# 1/k! for k = 11 down to 0 (Horner): |r| <= ln2/2 leaves a relative error below 1e-14
-_EXP_TERMS = np.array([1.0 / math.factorial(k) for k in range(11, -1, -1)])
+# 1/k! for k = 11 down to 2 (Horner; the last two terms, 1 and 1, are written out)
+_C11, _C10, _C9, _C8, _C7, _C6, _C5, _C4, _C3, _C2 = (
+    1.0 / math.factorial(k) for k in range(11, 1, -1)
+)
 
 
 @njit(cache=True, inline="always")
 def _exp(x):
     """exp(x) for float64 x with |x| <= 44: 2**n · p(r), n = round(x / ln 2), r = x - n·ln 2
-    (two steps), p the Taylor polynomial of degree 11. Relative error below 1e-14."""
+    (two steps), p the Taylor polynomial of degree 11 by Horner's rule with fused multiply-adds
+    (straight-line code: a loop over x vectorises). Relative error below 1e-14."""
     n = np.floor(x * _LOG2E + 0.5)
     r = fma(n, -_LN2_HI, x)
     r = fma(n, -_LN2_LO, r)
-    p = _EXP_TERMS[0]
-    for k in range(1, _EXP_TERMS.shape[0]):
-        p = fma(p, r, _EXP_TERMS[k])
+    p = fma(fma(fma(fma(fma(_C11, r, _C10), r, _C9), r, _C8), r, _C7), r, _C6)
+    p = fma(fma(fma(fma(fma(fma(p, r, _C5), r, _C4), r, _C3), r, _C2), r, 1.0), r, 1.0)
     return p * _bits_to_float((np.int64(n) + 1023) << 52)  # 2**n
 
 

@@ -85,10 +85,12 @@ def test_batched_calibration_equals_episodes_one_by_one(planner):
 
 def test_repeated_windows_get_the_prediction_of_the_full_batch():
     """Calibration copies repeat windows no goal shift has reached; predicting each distinct
-    window once gives the transformer's predictions of the whole batch."""
+    window once gives the transformer's predictions of the whole batch, within float32 rounding
+    (the dense layers' sgemm may block a smaller batch differently: ~5e-7 m seen)."""
     from icp_pipeline.methods.calibration import predict_distinct
     from icp_pipeline.predict.history import distinct_windows
     from icp_pipeline.predict.transformer import TransformerPredictor
+    from tests.unit.test_inference import TOLERANCE
 
     simulator = CalibrationSimulator()
     config = simulator.crowd(robot_visible=True)
@@ -102,7 +104,9 @@ def test_repeated_windows_get_the_prediction_of_the_full_batch():
     assert len(distinct_windows(w.history, w.valid)[0]) < len(w.history)  # repeats exist
     predictor = TransformerPredictor.from_checkpoint()
     full = predictor.predict(w.history, w.valid)
-    np.testing.assert_allclose(predict_distinct(predictor, w.history, w.valid), full, atol=1e-9)
+    np.testing.assert_allclose(
+        predict_distinct(predictor, w.history, w.valid), full, rtol=0, atol=TOLERANCE
+    )
 
 
 def test_calibration_horizon_simulates_the_first_plan_steps_only():
