@@ -21,7 +21,6 @@ import gc
 import time
 
 import numpy as np
-import torch
 from common import figure, load_average, print_figures
 
 from icp_pipeline.eval.runner import run_episode
@@ -69,7 +68,6 @@ def main() -> None:
                         help="calibration horizon timed beside the default (0: skip)")  # fmt: skip
     args = parser.parse_args()
     load = load_average()
-    torch.set_num_threads(1)
     predictor = make_predictor(args.predictor)
     walls: dict[int, tuple[float, float]] = {}
     methods = {None: timed_method(predictor, walls)}
@@ -123,7 +121,7 @@ def main() -> None:
         rows.append(figure(f"{what} (CPU time of the call)", cpu, "ms"))
     print(
         f"predictor {args.predictor}, {len(steps[None])} full planning steps (4 MPC solves each), "
-        f"{case} episodes, torch threads {torch.get_num_threads()}, gc {args.gc}"
+        f"{case} episodes, gc {args.gc}"
     )
     print_figures(rows, load)
 

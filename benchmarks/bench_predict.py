@@ -1,7 +1,8 @@
 """Predictor inference time: one window and one ICP iteration's windows, against the DESIGN target.
 
 The ICP batch is 8 calibration episodes x 14 windows = 112 scenes of 11 agents (robot + 10
-humans), one call. Torch runs on one thread (steadier on the shared 2-core machine).
+humans), one call (``predict.inference``: numba and OpenBLAS on one thread, the numerics
+contract).
 
 Figures beside the DESIGN target and the figures at 7a5421a (``PREVIOUS_COMMIT``); each is the
 median of ``--rounds`` rounds of medians.
@@ -16,7 +17,6 @@ import icp_pipeline  # noqa: F401  (first: the numerics contract pins numpy and 
 import argparse
 
 import numpy as np
-import torch
 from common import figure, load_average, median_time, print_figures
 
 from icp_pipeline.predict import ConstantVelocity, TransformerPredictor, Windows, windows
@@ -46,7 +46,6 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=5, help="rounds of medians (median taken)")
     args = parser.parse_args()
     load = load_average()
-    torch.set_num_threads(1)
     rec = icp_rollout()
     rounds = max(1, args.rounds)
 

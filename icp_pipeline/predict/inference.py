@@ -141,8 +141,8 @@ def _pair_features(current, velocity, horizon, feats, t_min, d_min):
 
 @njit(cache=True)
 def _attention(current, velocity, heading, present, hidden_weight, logits_weight, horizon, bound):
-    """Attention weights (B, K, A, A) float32 of query i on key j, and the attention-weighted
-    pair vectors (B·A, K·SEEN) float32 in the query's frame.
+    """Attention weights (B, A, A, K) float32 of query i on key j in map k, and the
+    attention-weighted pair vectors (B·A, K·SEEN) float32 in the query's frame.
 
     current, velocity, heading (B, A, 2) float32 (model units; heading a unit vector), present
     (B, A) bool. The logits are relu(features (P, F) @ hidden_weight (F, E)) @ logits_weight
@@ -168,10 +168,11 @@ def _attention(current, velocity, heading, present, hidden_weight, logits_weight
     for p in range(flat.shape[0]):  # one vectorised pass over every pair; masked keys below
         scores[p] = _exp(min(max(np.float64(flat[p]), -bound), bound))
     scores = scores.reshape((bsz, n_agents, n_agents, n_maps))
-    weights = np.empty((bsz, n_maps, n_agents, n_agents), dtype=np.float32)
+    weights = np.empty((bsz, n_agents, n_agents, n_maps), dtype=np.float32)
     seen = np.zeros((bsz * n_agents, n_maps * SEEN), dtype=np.float32)
     pairs = np.empty((n_agents, SEEN), dtype=np.float32)
-    kept = np.empty(n_agents)
+    kept = np.empty((n_agents, n_maps))
+    totals = np.empty(n_maps)
     for b in range(bsz):
         for i in range(n_agents):
             hx, hy = np.float64(heading[b, i, 0]), np.float64(heading[b, i, 1])
@@ -188,42 +189,35 @@ def _attention(current, velocity, heading, present, hidden_weight, logits_weight
                 pairs[j, 2], pairs[j, 3] = rvx * hx + rvy * hy, rvy * hx - rvx * hy
                 pairs[j, 4], pairs[j, 5] = ox, oy
                 pairs[j, 6], pairs[j, 7] = inv * ox, inv * oy
+            totals[:] = 0.0  # every map's sum over the keys, j in order
+            for j in range(n_agents):
+                keep = present[b, j] or j == i
+                for k in range(n_maps):
+                    kept[j, k] = scores[b, i, j, k] if keep else 0.0
+                    totals[k] += kept[j, k]
             for k in range(n_maps):
-                total = 0.0
-                for j in range(n_agents):
-                    kept[j] = scores[b, i, j, k] if present[b, j] or j == i else 0.0
-                    total += kept[j]
-                scale = 1.0 / total
-                for j in range(n_agents):
-                    weights[b, k, i, j] = np.float32(kept[j] * scale)
-            row = b * n_agents + i
+                totals[k] = 1.0 / totals[k]
+            for j in range(n_agents):
+                for k in range(n_maps):
+                    weights[b, i, j, k] = np.float32(kept[j, k] * totals[k])
+            out = seen[b * n_agents + i]
             for k in range(n_maps):  # each map's sum over the keys in order (in registers)
                 s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = np.float32(0.0)
                 for j in range(n_agents):
-                    w = weights[b, k, i, j]
+                    w = weights[b, i, j, k]
                     s0, s1 = fma(w, pairs[j, 0], s0), fma(w, pairs[j, 1], s1)
                     s2, s3 = fma(w, pairs[j, 2], s2), fma(w, pairs[j, 3], s3)
                     s4, s5 = fma(w, pairs[j, 4], s4), fma(w, pairs[j, 5], s5)
                     s6, s7 = fma(w, pairs[j, 6], s6), fma(w, pairs[j, 7], s7)
                 at = k * SEEN
-                seen[row, at], seen[row, at + 1], seen[row, at + 2], seen[row, at + 3] = (
-                    s0,
-                    s1,
-                    s2,
-                    s3,
-                )
-                seen[row, at + 4], seen[row, at + 5], seen[row, at + 6], seen[row, at + 7] = (
-                    s4,
-                    s5,
-                    s6,
-                    s7,
-                )
+                out[at], out[at + 1], out[at + 2], out[at + 3] = s0, s1, s2, s3
+                out[at + 4], out[at + 5], out[at + 6], out[at + 7] = s4, s5, s6, s7
     return weights, seen
 
 
 @njit(cache=True)
 def _mix(weights, value, heads, n_agents, out):
-    """out (B·A, D) = per head h, the weights (B, A, A) of map h @ that head's slice of value
+    """out (B·A, D) = per head h, the weights (B, A, A, H) of map h @ that head's slice of value
     (B·A, D), accumulated over the keys in order with fused multiply-adds from 0."""
     width = value.shape[1] // heads
     out[:] = 0.0
@@ -232,7 +226,7 @@ def _mix(weights, value, heads, n_agents, out):
         for h in range(heads):
             at = h * width
             for j in range(n_agents):
-                w, key = weights[b, h, i, j], b * n_agents + j
+                w, key = weights[b, i, j, h], b * n_agents + j
                 for c in range(at, at + width):
                     out[r, c] = fma(w, value[key, c], out[r, c])
 
@@ -280,7 +274,7 @@ def _forward(motion, current, velocity, heading, present, cv, horizon, bound, pa
     for layer in range(len(layers)):
         value_wt, value_b, ffn0_wt, ffn0_b, ffn1_wt, ffn1_b = layers[layer]
         _dense(x, value_wt, value_b, value, False)
-        _mix(weights[:, layer * heads : (layer + 1) * heads], value, heads, n_agents, mixed)
+        _mix(weights[..., layer * heads : (layer + 1) * heads], value, heads, n_agents, mixed)
         joined[:, :d] = x
         joined[:, d:] = mixed
         ffn = np.empty((n_rows, ffn0_wt.shape[1]), dtype=np.float32)
