@@ -1,5 +1,6 @@
-"""The transformer's inference: ``InteractionTransformer.forward`` in numba, float32, in an
-arithmetic order of its own. This is the one implementation of the predictor on the results path.
+"""The transformer's inference: ``InteractionTransformer.forward`` in numba and OpenBLAS, float32,
+every operation's order written out here or pinned by the numerics contract. This is the one
+implementation of the predictor on the results path.
 
 torch's CPU kernels choose their arithmetic by CPU (MKL's sgemm and ATen's vector loops differ
 between AVX-512 and AVX2 machines, and between Intel and AMD), so the same checkpoint would give

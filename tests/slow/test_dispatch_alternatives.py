@@ -29,7 +29,9 @@ ALTERNATIVES = {
 
 _AUDIT_ALL = """
 import sys
+from icp_pipeline import numerics
 from icp_pipeline.audit import main
+print("effective:", numerics.summary(numerics.effective()))
 sys.exit(max(main([folder]) for folder in sys.argv[1:]))
 """
 
@@ -44,3 +46,9 @@ def test_the_reference_runs_audit_bit_for_bit_under(name, tmp_path):
                          capture_output=True, text=True, timeout=1800)  # fmt: skip
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert out.stdout.count("cases re-executed (all):") == len(FOLDERS)
+    effective = out.stdout.split("effective:", 1)[1].splitlines()[0]
+    assert "numpy X86_V3/baseline(X86_V2); OpenBLAS Haswell×1, Haswell×1" in effective  # pinned
+    if "NUMBA_CPU_NAME" in ALTERNATIVES[name]:
+        assert "numba generic" in effective
+    if "ATEN_CPU_CAPABILITY" in ALTERNATIVES[name]:  # not pinned: torch is off the results path
+        assert f"torch {ALTERNATIVES[name]['ATEN_CPU_CAPABILITY'].upper()}" in effective
