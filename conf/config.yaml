@@ -43,6 +43,10 @@ allow_mixed_numerics: false  # write results from a process that breaks the nume
 shard:
   index: 0          # this job runs the cases k with k % count == index
   count: 1
+limits:             # bounds that protect the machine, checked before any work (README "Limits")
+  max_steps: 10000              # steps per test episode (simulator.limits.time_limit / time step)
+  max_memory: 0.25              # share of this machine's RAM the arrays a case plans may take
+  max_calibration_episodes: 256 # episodes per calibration (the method's cs, ACP's offline_cs)
 
 hydra:
   job:

@@ -83,6 +83,13 @@ class ShardSchema:
 
 
 @dataclass
+class LimitsSchema:  # bounds that protect the machine (icp_pipeline/limits.py, README "Limits")
+    max_steps: int = 10_000
+    max_memory: float = 0.25
+    max_calibration_episodes: int = 256
+
+
+@dataclass
 class JobSchema:
     """Types of the primary config's keys (values live in conf/config.yaml)."""
 
@@ -100,6 +107,7 @@ class JobSchema:
     allow_mixed_versions: bool = False
     allow_mixed_numerics: bool = False
     shard: ShardSchema = field(default_factory=ShardSchema)
+    limits: LimitsSchema = field(default_factory=LimitsSchema)
     scenario: Any = MISSING
     simulator: Any = MISSING
     predictor: Any = MISSING
@@ -172,7 +180,11 @@ def top_level_rules() -> tuple[tuple[str, typing.Callable, str], ...]:
         ("alpha", lambda v: isinstance(v, int | float) and 0 < v < 1, "must lie in (0, 1)"),
         ("es", lambda v: v in EXECUTION_SCHEMES, f"must be one of {EXECUTION_SCHEMES}"),
         ("seed", lambda v: _is_int(v) and v >= 0, "must be an integer >= 0"),
-        ("name", lambda v: bool(re.fullmatch(r"[\w.=-]+", v)), "must be a plain folder name"),
+        (
+            "name",
+            lambda v: bool(re.fullmatch(r"[\w.=-]+", v)) and v.strip(".") != "",
+            "must be a plain folder name under runs/ (letters, digits, _ . = -; not . or ..)",
+        ),
         ("physics.time_step", _positive_number, "must be > 0"),
         ("physics.robot_radius", _positive_number, "must be > 0"),
         ("physics.human_radius", _positive_number, "must be > 0"),
@@ -354,6 +366,9 @@ def check_spec(spec: JobSpec) -> None:
         check_node(cfg[group], group, RUNTIME_ARGUMENTS.get(group, ()))
     for name, node in (cfg.get("record") or {}).items():
         check_node(node, f"record.{name}", RUNTIME_ARGUMENTS["record"])
+    from icp_pipeline.limits import check_limits
+
+    check_limits(cfg)  # steps, memory and calibration sizes (README "Limits")
 
 
 def build_components(spec: JobSpec) -> Components:

@@ -463,6 +463,20 @@ class JobFolder:
                 p.unlink()
             locks.rmdir()
         self.root.rmdir()
-        parent = self.root.parent
-        if parent.is_dir() and not any(parent.iterdir()):
-            parent.rmdir()
+        remove_empty_parents(self.root)
+
+
+def remove_empty_parents(path: Path) -> None:
+    """Remove the emptied folders above ``path`` that Hydra created for it: its parent, and
+    every empty folder on its way (``runs/<name>/``, or ``runs/`` for ``runs/../job``) that lies
+    inside the current folder. A folder holding anything stays."""
+    here = Path.cwd().resolve()
+    candidates = [path.resolve().parent, *Path(path).absolute().parents]
+    for folder in candidates:
+        if folder.name == "..":
+            continue
+        folder = folder.resolve()
+        inside = here in folder.parents or folder == path.resolve().parent
+        if inside and folder.is_dir() and not any(folder.iterdir()):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
