@@ -7,6 +7,7 @@ Core objects come built (``instantiate``).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections.abc import Callable
 from pathlib import Path
@@ -149,7 +150,7 @@ def play_case(
     ``discard`` drops its unfinished file when the case fails). Returns its metrics
     (``result_metrics``: the cases table's own columns) and the episode."""
     _, method_rng, crowd_rng = case_generators(spec.seed, case)
-    fanout = _Fanout(recorders)
+    fanout = _Fanout(recorders, case)
     try:
         result = run_episode(
             components.scenarios[case],
@@ -177,19 +178,39 @@ def run_case(
     return tables.row(case, metrics).to_pandas(), tables.steps(case, result).to_pandas(), result
 
 
-class _Fanout:
-    """Hands every event to each recorder."""
+def io_message(err: OSError, path: object, action: str) -> str:
+    """One line for an OS error: the path (the error's own, else ``path``), what failed, and
+    the system's reason, e.g. 'runs/x/logs: cannot write (No space left on device)'."""
+    where = err.filename if err.filename is not None else path
+    return f"{where}: {action} ({err.strerror or type(err).__name__})"
 
-    def __init__(self, recorders: list) -> None:
+
+class _Fanout:
+    """Hands every event to each recorder; a recorder's OS error (a full disk, a folder that
+    cannot be written) becomes a JobFolderError naming its file and the reason."""
+
+    def __init__(self, recorders: list, case: int) -> None:
         self.recorders = recorders
+        self.case = case
+
+    def _failed(self, recorder, err: OSError) -> JobFolderError:
+        path = getattr(recorder, "path", None) or err.filename or type(recorder).__name__
+        reason = err.strerror or type(err).__name__
+        return JobFolderError(f"{path}: cannot write the recording of case {self.case} ({reason})")
 
     def on_step(self, t, state, decision) -> None:
         for r in self.recorders:
-            r.on_step(t, state, decision)
+            try:
+                r.on_step(t, state, decision)
+            except OSError as err:
+                raise self._failed(r, err) from None
 
     def on_end(self, result, metrics) -> None:
         for r in self.recorders:
-            r.on_end(result, metrics)
+            try:
+                r.on_end(result, metrics)
+            except OSError as err:
+                raise self._failed(r, err) from None
 
     def discard(self) -> None:
         for r in self.recorders:
@@ -202,15 +223,22 @@ class _Fanout:
 
 
 def make_recorders(spec: JobSpec, components: Components, folder: JobFolder, case: int) -> list:
-    """The configured recorders of case ``case``, writing into the folder's logs/."""
+    """The configured recorders of case ``case``, writing into the folder's logs/; an OS error
+    creating them is a JobFolderError naming the path and the reason (those already created
+    drop their files)."""
     if not components.recorders:
         return []
-    folder.logs.mkdir(exist_ok=True)
     meta = {"case": str(case), "seed": str(spec.seed), "run_name": folder.root.name}
-    return [
-        factory(directory=folder.logs, case=case, metadata=meta)
-        for factory in components.recorders.values()
-    ]
+    recorders = []
+    try:
+        folder.logs.mkdir(exist_ok=True)
+        for factory in components.recorders.values():
+            recorders.append(factory(directory=folder.logs, case=case, metadata=meta))
+    except OSError as err:
+        _Fanout(recorders, case).discard()
+        action = f"cannot create the recording of case {case}"
+        raise JobFolderError(io_message(err, folder.logs, action)) from None
+    return recorders
 
 
 def log_fallbacks(case: int, metrics: dict) -> None:
@@ -235,7 +263,9 @@ def run_job(
     progress: Callable | None = None,
 ) -> pd.DataFrame:
     """Run every case of this shard that is not finished (all of them with ``overwrite``);
-    returns the job's cases table. Finished cases stay written if one fails.
+    returns the cases table of this run's cases (``spec.case_ids``; ``attrs["folder_cases"]``:
+    how many finished cases the folder holds, more when an earlier run asked for more). Finished
+    cases stay written if one fails.
 
     A case is finished when its provenance and every file it lists are intact and it holds the
     recordings the record group asks for (``JobFolder.case_problems``); any other case is
@@ -245,7 +275,20 @@ def run_job(
     finish it. A folder whose cases were computed under another commit or package version is
     refused (``MixedVersionsError``) unless ``allow_mixed_versions``, and so is a process that
     breaks the numerics contract (``MixedNumericsError``) unless ``allow_mixed_numerics``. The
-    merged tables and the manifest are rebuilt when the run ends (or a case fails)."""
+    merged tables and the manifest are rebuilt when the run ends (or a case fails).
+
+    Every I/O failure (a folder that cannot be written, a full disk) is a JobFolderError
+    naming the path and the system's reason: the case being written is left unfinished (no
+    provenance; its recordings' temporaries removed), and when the merged tables or the manifest
+    cannot be rebuilt the manifest is removed, so that nothing claims a state the folder does
+    not hold; the next run rebuilds them."""
+    try:
+        return _run_job(spec, components, folder, progress)
+    except OSError as err:
+        raise JobFolderError(io_message(err, folder.root, "input/output error")) from None
+
+
+def _run_job(spec, components, folder, progress) -> pd.DataFrame:
     started = now()
     overwrite = spec.config["overwrite"]
     logs = expected_logs(spec)
@@ -299,9 +342,16 @@ def run_job(
             compute(k, folder.claim(k, wait=True))
     finally:
         with folder.lock():
-            cases, _ = folder.collect()
-            write_manifest(spec, folder)
-    return cases
+            try:
+                cases, _ = folder.collect()
+                write_manifest(spec, folder)
+            except (JobFolderError, OSError):
+                with contextlib.suppress(OSError):  # it would describe another folder
+                    folder.manifest.unlink(missing_ok=True)
+                raise
+    reported = cases[cases["case"].isin(spec.case_ids)].reset_index(drop=True)
+    reported.attrs["folder_cases"] = len(cases)
+    return reported
 
 
 def format_table(cases: pd.DataFrame) -> str:
@@ -320,4 +370,7 @@ def format_table(cases: pd.DataFrame) -> str:
         f"; infeasible solves {int(cases['infeasible_solves'].sum())}, cache uses "
         f"{int(cases['cache_uses'].sum())}, exhausted {int(cases['cache_exhausted'].sum())}"
     )
+    held = cases.attrs.get("folder_cases", len(cases))
+    if held != len(cases):
+        counts += f" (the folder holds {held} cases: cases.parquet)"
     return "\n".join([*lines, counts])

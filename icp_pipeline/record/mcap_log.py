@@ -204,6 +204,15 @@ class McapRecorder:
         self._tmp = temporary_path(self.path)
         self._tmp.parent.mkdir(parents=True, exist_ok=True)
         self._file = self._tmp.open("wb")
+        try:
+            self._start(case, metadata, robot_radius, human_radius)
+        except BaseException:
+            self.discard()  # e.g. a full disk: no temporary left behind
+            raise
+
+    def _start(self, case: int, metadata: dict, robot_radius: float, human_radius: float) -> None:
+        """The file's header: its schemas, channels and the "episode" metadata record."""
+        dt = self.dt
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library="icp_pipeline")
         self._channels = {}
@@ -265,10 +274,15 @@ class McapRecorder:
         os.replace(self._tmp, self.path)
 
     def discard(self) -> None:
-        """Drop an unfinished recording (its temporary file); nothing is left behind."""
-        if not self._file.closed:
-            self._file.close()
-        self._tmp.unlink(missing_ok=True)
+        """Drop an unfinished recording (its temporary file); nothing is left behind, even when
+        closing it fails (a full disk)."""
+        try:
+            if not self._file.closed:
+                self._file.close()
+        except OSError:
+            pass
+        finally:
+            self._tmp.unlink(missing_ok=True)
 
     def _log_time(self, t: int) -> int:
         return round(t * self.dt * 1e9)

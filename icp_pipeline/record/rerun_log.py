@@ -180,9 +180,11 @@ class RerunRecorder:
         _close(self._rec, self._tmp, self.path)
 
     def discard(self) -> None:
-        """Drop an unfinished recording (its temporary file)."""
-        self._rec.disconnect()
-        self._tmp.unlink(missing_ok=True)
+        """Drop an unfinished recording (its temporary file), even when disconnecting fails."""
+        try:
+            self._rec.disconnect()
+        finally:
+            self._tmp.unlink(missing_ok=True)
 
 
 def replay(
