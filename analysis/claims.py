@@ -59,6 +59,7 @@ from icp_pipeline.analysis.stats import bootstrap_mean
 # %% tags=["parameters"]
 RUNS = ["runs/claims"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 
 # %%
 N_BOOT = 10_000
@@ -69,7 +70,7 @@ SEVERAL_LO, SEVERAL_HI = 0.01, 0.03  # "several" cases in a hundred
 CR_WAYS = {"cr": "cr", "cr*": "cr_after_start"}
 REGIMES = [(p, s) for p in ("cv", "transformer") for s in ("orca", "orca_noisy", "social_force")]
 
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 cases = runs.cases
 print(runs.summary())
 

@@ -38,13 +38,14 @@ from icp_pipeline.analysis.figures import add_caption
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 METHODS = ["icp"]  # methods whose radii are drawn
 REFERENCE = {"ni": 3, "cs": 8}  # only these settings (None: every configuration of METHODS)
 MAX_PANELS = 16  # at most this many radius panels
 MIN_SHARE = 0.5  # a frame is drawn while at least this share of the cases plans at it
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 Path(OUT).mkdir(parents=True, exist_ok=True)
 cases = runs.cases
 TAUS = sorted(int(c.removeprefix("cr_tau")) for c in cases.columns if c.startswith("cr_tau"))

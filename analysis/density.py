@@ -33,10 +33,11 @@ from icp_pipeline.analysis.figures import add_caption
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 ES = "pse"  # execution scheme shown (the paper's Figure 3 is PSE)
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 Path(OUT).mkdir(parents=True, exist_ok=True)
 stats = summarise(runs.cases)
 stats = stats[(stats["es"] == ES) | stats["es"].isna()].copy()  # ORCA has no scheme

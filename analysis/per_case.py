@@ -33,11 +33,12 @@ from icp_pipeline.analysis.figures import add_caption
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 ICP_NI, ICP_CS = 3, 8  # ICP configuration shown (the first in paper order if absent)
 GAP = 1.0  # a value this many spans of the others away from them is clipped (drawn on the edge)
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 Path(OUT).mkdir(parents=True, exist_ok=True)
 cases = runs.cases
 METRICS = {"cr": "CR", "nt": "NT (s)", "itr": "ITR"}

@@ -40,11 +40,12 @@ from icp_pipeline.analysis.figures import add_caption
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 ICP_NI, ICP_CS = 3, 8  # reference ICP configuration (the first in paper order if absent)
 REFERENCE_CS = 8  # OffCP configuration shown in the totals
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 Path(OUT).mkdir(parents=True, exist_ok=True)
 steps = runs.steps()
 first = steps.sort_values(["case", "t"]).groupby("job").head(1).index  # start-up step per job

@@ -30,9 +30,10 @@ from icp_pipeline.analysis import load_runs, table1, table1_markdown, write_tabl
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 print(runs.summary())
 
 # %%

@@ -53,6 +53,7 @@ from icp_pipeline.analysis.stats import bootstrap_mean
 # %% tags=["parameters"]
 RUNS = ["runs/windows"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 
 # %%
 N_BOOT = 10_000
@@ -63,7 +64,7 @@ OPTIONS = ("simulated", "matched", "anchored", "both")
 TAUS = range(1, 6)
 GOAL = dict(gap=0.02, cr=0.90, sr_drop=0.02)  # issue 13's "done when", ORCA / transformer
 
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 cases = runs.cases
 cases = cases[cases["method"].isin(["icp", "offcp"]) & cases["windows"].notna()].copy()
 print(runs.summary())

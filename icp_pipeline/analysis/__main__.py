@@ -11,18 +11,32 @@ table is damaged (named), no job folder holds a case, a notebook chosen needs a 
 damaged ``steps.parquet``, ``--out`` is a file or lies in a job folder, ``--only`` names an
 unknown notebook or ``--timeout`` is not positive. A job folder with zero cases (e.g. a shard
 without a case) is skipped with a warning naming it. Exit code 1 when a notebook fails.
+
+Every job folder's merged tables are checked against its per-case files and its manifest
+(``tables.job_problems``; the steps when a notebook chosen reads them) and a folder where they
+disagree is refused (exit 2, naming the file): an edited table, or a pair half rewritten by a
+killed run. ``--unverified`` analyses it anyway: the command's summary, every notebook's output
+and ``UNVERIFIED.txt`` in DIR then name each finding (a later verified run removes the file).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from icp_pipeline.analysis.tables import AnalysisInputError, Runs, check_steps, load_runs
+from icp_pipeline.analysis.tables import (
+    UNVERIFIED,
+    AnalysisInputError,
+    Runs,
+    check_steps,
+    load_runs,
+    verify_runs,
+)
 
 try:
     from icp_pipeline.analysis.notebooks import (
@@ -45,6 +59,7 @@ class Arguments:
     only: list[str]
     timeout: int
     notebooks: Path
+    unverified: tuple[str, ...] = ()  # the findings analysed anyway (--unverified)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,6 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
         f"{','.join(sorted(OPT_IN_NOTEBOOKS))})",
     )
     parser.add_argument("--timeout", type=int, default=600, help="seconds allowed per cell")
+    parser.add_argument(
+        "--unverified",
+        action="store_true",
+        help="analyse job folders whose merged tables disagree with their per-case files or "
+        "manifest (refused otherwise); every output names each finding",
+    )
     return parser
 
 
@@ -97,19 +118,24 @@ def parse_arguments(argv: list[str] | None = None) -> Arguments:
         folder = notebook_dir()
     except FileNotFoundError as err:
         parser.error(str(err))
-    try:
-        runs = load_runs(args.runs)
+    try:  # what is missing or damaged first, then whether the merged tables can be trusted
+        runs = load_runs(args.runs, verify=False)
     except AnalysisInputError as err:
         parser.error(f"RUN: {err}")
     needs_steps = sorted(STEP_NOTEBOOKS & set(only))
+    needed = f" (needed by {', '.join(needs_steps)}; leave them out with --only)"
     if needs_steps:
         try:
-            check_steps(runs.jobs)
+            check_steps(runs.jobs, verify=False)
         except AnalysisInputError as err:
-            parser.error(
-                f"RUN: {err} (needed by {', '.join(needs_steps)}; leave them out with --only)"
-            )
-    return Arguments(runs, args.out.resolve(), only, args.timeout, folder)
+            parser.error(f"RUN: {err}{needed}")
+    tables = ("cases", "steps") if needs_steps else ("cases",)
+    try:
+        unverified = verify_runs(runs.jobs, tables, "warn" if args.unverified else True)
+    except AnalysisInputError as err:
+        parser.error(f"RUN: {err}{needed if 'steps.parquet' in str(err) else ''}")
+    runs = dataclasses.replace(runs, notes=(*runs.notes, *unverified), verify=True)
+    return Arguments(runs, args.out.resolve(), only, args.timeout, folder, tuple(unverified))
 
 
 def _snapshot(folder: Path) -> dict[Path, int]:
@@ -123,7 +149,19 @@ def main(argv: list[str] | None = None) -> int:
     print(runs.summary())
 
     out.mkdir(parents=True, exist_ok=True)
-    params = {"RUNS": [str(p) for p in runs.jobs], "OUT": str(out)}
+    marker = out / "UNVERIFIED.txt"
+    if args.unverified:
+        marker.write_text(
+            "These outputs were computed with --unverified from job folders whose merged "
+            "tables disagree with their per-case files or manifest:\n"
+            + "".join(f"{note}\n" for note in args.unverified)
+        )
+    else:
+        marker.unlink(missing_ok=True)
+    # The notebooks check again only what this command let through with --unverified (so
+    # that their outputs say so); what it verified they read without checking it twice.
+    verify = "warn" if args.unverified else False
+    params = {"RUNS": [str(p) for p in runs.jobs], "OUT": str(out), "VERIFY": verify}
     failed = []
     for name in NOTEBOOKS:
         if name not in args.only:
@@ -143,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"error: notebook {name} failed (traceback in {target}): {reason}", file=sys.stderr
             )
-    print(f"outputs in {out}")
+    print(f"outputs in {out}" + (f" ({UNVERIFIED}: see {marker})" if args.unverified else ""))
     return 1 if failed else 0
 
 

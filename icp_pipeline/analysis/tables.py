@@ -16,6 +16,7 @@ the kept cases; the summary and Table 1 one row per configuration.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from collections.abc import Iterable, Sequence
@@ -36,6 +37,8 @@ __all__ = [
     "Runs",
     "check_steps",
     "config_labels",
+    "job_problems",
+    "verify_runs",
     "find_jobs",
     "load_runs",
     "pair_cases",
@@ -116,6 +119,137 @@ log = logging.getLogger(__name__)
 
 class AnalysisInputError(ValueError):
     """A path given to the analysis is missing, holds no job folder or no cases."""
+
+
+# --------------------------------------------------------------------------- verification
+
+VERIFY_MODES = (True, "warn", False)
+"""How ``load_runs`` treats a job folder whose merged tables cannot be trusted
+(:func:`job_problems`): True refuses it, "warn" reads it with a ``WARNING: UNVERIFIED`` note
+naming every finding, False does not check (a caller that has just checked)."""
+UNVERIFIED = "WARNING: UNVERIFIED"
+
+
+def _difference(merged: pd.DataFrame, expected: pd.DataFrame) -> str:
+    if len(merged) != len(expected):
+        return f"{len(merged)} rows, the per-case files hold {len(expected)}"
+    if list(merged.columns) != list(expected.columns):
+        return "its columns differ from the per-case files'"
+    changed = [str(c) for c in merged.columns if not merged[c].equals(expected[c])]
+    if changed:
+        return f"column(s) {', '.join(changed)} differ from the per-case files"
+    return "its column types differ from the per-case files'"
+
+
+def job_problems(job: str | Path, tables: Sequence[str] = ("cases",)) -> list[str]:
+    """Why the merged ``tables`` (``cases``, ``steps``) of job folder ``job`` cannot be trusted,
+    one line per finding naming the file (empty: they can).
+
+    A merged table must equal the concatenation of the per-case files of the folder's finished
+    cases (each intact against its provenance), and its SHA-256 the one in ``manifest.json``,
+    which must describe the folder (``record.manifest.manifest_problems``). This catches an
+    edited merged table even with the manifest re-hashed over it, and a merged pair half
+    rewritten by a killed run. A folder with neither a manifest nor per-case files cannot be
+    checked, which is a finding too.
+
+    Raises AnalysisInputError naming a per-case file that is damaged or unreadable."""
+    from icp_pipeline.jobdir import (
+        JobFolder,
+        JobFolderError,
+        concat_tables,
+        file_sha256,
+        read_arrow,
+    )
+    from icp_pipeline.record.manifest import manifest_problems
+
+    folder = JobFolder(Path(job))
+    has_manifest = folder.manifest.is_file()
+    per_case = any((folder.root / d).is_dir() for d in ("cases", "steps", "provenance"))
+    if not has_manifest and not per_case:
+        return [f"{folder.root}: neither manifest.json nor per-case files: nothing vouches for "
+                "its merged tables"]  # fmt: skip
+    problems, described = [], []
+    finished = folder.finished_cases()
+    if has_manifest:
+        try:
+            manifest = json.loads(folder.manifest.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            return [f"{folder.manifest}: not readable JSON ({err})"]
+        listed = manifest.get("artefacts") if isinstance(manifest, dict) else None
+        listed = listed if isinstance(listed, dict) else {}
+        for table in tables:
+            path = folder.merged(table)
+            digest = listed.get(folder.relative(path))
+            if digest is None:
+                problems.append(f"{path}: not listed in {folder.manifest}")
+            elif path.is_file() and file_sha256(path) != digest:
+                problems.append(
+                    f"{path}: differs from its SHA-256 in {folder.manifest} (edited, or "
+                    "rewritten after it by a run that was then interrupted)"
+                )
+        described = manifest_problems(folder, manifest, finished)
+    else:
+        described = [f"{folder.manifest}: missing"]
+    for table in tables:
+        path = folder.merged(table)
+        try:
+            merged = read_arrow(path)
+            parts = [read_arrow(folder.case_file(table, k)) for k in finished]
+        except JobFolderError as err:
+            raise AnalysisInputError(f"{err}; re-run the job to re-compute it") from None
+        expected = concat_tables(parts)
+        if merged.equals(expected):
+            continue
+        frame, want = merged.to_pandas(), expected.to_pandas()
+        if not frame.equals(want):
+            held = frame["case"].tolist() if "case" in frame.columns else []
+            unfinished = sorted({int(k) for k in held if pd.notna(k)} - set(finished))
+            why = [_absolute(folder, p) for k in unfinished for p in folder.case_problems(k)]
+            problems.append(
+                f"{path}: disagrees with the per-case files of the {len(finished)} finished "
+                f"case(s) in {folder.root / table}/ ({_difference(frame, want)})"
+                + (f"; it holds unfinished cases: {'; '.join(why)}" if why else "")
+            )
+    return problems + described
+
+
+def _absolute(folder, problem: str) -> str:
+    """A ``JobFolder.case_problems`` line with its folder-relative file made absolute."""
+    name, sep, rest = problem.partition(": ")
+    if sep and not name.startswith(("/", "case ")) and (folder.root / name).parent.is_dir():
+        return f"{folder.root / name}: {rest}"
+    return problem
+
+
+def verify_runs(
+    jobs: Iterable[str | Path], tables: Sequence[str] = ("cases",), verify=True
+) -> list[str]:
+    """Check the merged ``tables`` of every job folder (:func:`job_problems`) as ``verify``
+    says (``VERIFY_MODES``): raise AnalysisInputError naming the first folder that disagrees
+    (True), or return a ``WARNING: UNVERIFIED`` note per such folder ("warn")."""
+    notes: list[str] = []
+    for job in map(Path, jobs):
+        _verified(job, tables, verify, notes)
+    return notes
+
+
+def _verified(job: Path, tables: Sequence[str], verify, notes: list[str]) -> None:
+    """Check ``job`` (``job_problems``) as ``verify`` says (``VERIFY_MODES``): raise, note the
+    findings in ``notes`` (and the log), or nothing."""
+    if verify not in VERIFY_MODES:
+        raise ValueError(f"verify: must be one of {VERIFY_MODES}, got {verify!r}")
+    if verify is False:
+        return
+    problems = job_problems(job, tables)
+    if not problems:
+        return
+    if verify is True:
+        raise AnalysisInputError(
+            f"{job}: its merged tables cannot be trusted: {'; '.join(problems)}; re-run the job "
+            "to rebuild them, or pass --unverified (verify='warn') to analyse it anyway"
+        )
+    notes.append(f"{UNVERIFIED} {job}: {'; '.join(problems)}")
+    log.warning(notes[-1].removeprefix("WARNING: "))
 
 
 # --------------------------------------------------------------------------- loading
@@ -212,21 +346,30 @@ def _read_cases(job: Path) -> tuple[pd.DataFrame, list[str]]:
     return df.assign(job=str(job)), notes
 
 
-def check_steps(jobs: Iterable[str | Path]) -> None:
+def check_steps(jobs: Iterable[str | Path], verify=True) -> list[str]:
     """Check that every job folder has a readable ``steps.parquet`` (and undamaged per-case
-    files in ``steps/``) before anything reads the steps.
+    files in ``steps/``) before anything reads the steps, and (``verify``, see
+    ``VERIFY_MODES``) that it agrees with the per-case files and the manifest.
+
+    Returns
+    -------
+    list of str
+        ``WARNING: UNVERIFIED`` notes (``verify="warn"``).
 
     Raises
     ------
     AnalysisInputError
-        Naming the first file missing or damaged.
+        Naming the first file missing or damaged, or (``verify=True``) disagreeing.
     """
+    notes: list[str] = []
     for job in map(Path, jobs):
         path = job / "steps.parquet"
         if not path.is_file():
             raise AnalysisInputError(f"{path}: missing")
         _parquet_rows(path)
         _per_case_rows(job, "steps")
+        _verified(job, ("steps",), verify, notes)
+    return notes
 
 
 @dataclass(frozen=True)
@@ -245,12 +388,16 @@ class Runs:
         warnings about the inputs.
     skipped : tuple of Path
         Job folders with zero cases (e.g. a shard with no case of its own), left out.
+    verify : True, "warn" or False
+        How the job folders were checked (``VERIFY_MODES``); ``steps()`` checks the steps the
+        same way.
     """
 
     jobs: tuple[Path, ...]
     cases: pd.DataFrame
     notes: tuple[str, ...]
     skipped: tuple[Path, ...] = ()
+    verify: bool | str = True
 
     def steps(self) -> pd.DataFrame:
         """Planning steps of the kept cases, with the configuration columns and ``job``.
@@ -263,13 +410,15 @@ class Runs:
         Raises
         ------
         AnalysisInputError
-            If a job folder has no readable ``steps.parquet``.
+            If a job folder has no readable ``steps.parquet``, or (``verify`` True) one that
+            disagrees with its per-case files or manifest (with "warn": a logged warning).
         """
         frames = []
         for job in self.jobs:
             kept = self.cases[self.cases["job"] == str(job)]
             if kept.empty:
                 continue
+            check_steps([job], self.verify)  # "warn": logged, in a notebook's output
             path = job / "steps.parquet"
             try:
                 steps = pd.read_parquet(path)
@@ -290,7 +439,7 @@ class Runs:
         return "\n".join(lines)
 
 
-def load_runs(paths: Iterable[str | Path]) -> Runs:
+def load_runs(paths: Iterable[str | Path], verify: bool | str = True) -> Runs:
     """Read every job folder at or under ``paths`` into one table of cases.
 
     Cases of one configuration (:data:`CONFIG_COLUMNS`) from several job folders are merged; a
@@ -305,6 +454,11 @@ def load_runs(paths: Iterable[str | Path]) -> Runs:
     A job folder with zero cases (e.g. ``shard.count`` > ``cases`` leaves shards without a
     case) is skipped with a logged warning naming it, counted in ``notes`` and listed in
     ``skipped``. A merged table holding fewer cases than the job's per-case files is a warning.
+
+    ``verify`` (``VERIFY_MODES``): each job folder's ``cases.parquet`` is checked against its
+    per-case files and manifest (:func:`job_problems`) and refused when they disagree (True),
+    read with a ``WARNING: UNVERIFIED`` note (``"warn"``), or not checked (False). Its
+    ``steps.parquet`` is checked when read (``Runs.steps``, ``check_steps``).
 
     Returns
     -------
@@ -321,6 +475,8 @@ def load_runs(paths: Iterable[str | Path]) -> Runs:
     for job in jobs:
         frame, job_notes = _read_cases(job)
         notes += job_notes
+        if not frame.empty:
+            _verified(job, ("cases",), verify, notes)
         if frame.empty:
             log.warning("%s: no cases (its cases.parquet is empty); skipped", job)
             skipped.append(job)
@@ -353,7 +509,9 @@ def load_runs(paths: Iterable[str | Path]) -> Runs:
     jobs_per_config = cases.groupby(list(CONFIG_COLUMNS), dropna=False)["job"].nunique()
     if (jobs_per_config > 1).any():
         notes.append(f"{int((jobs_per_config > 1).sum())} configuration(s) merged from shards")
-    return Runs(jobs=tuple(kept), cases=cases, notes=tuple(notes), skipped=tuple(skipped))
+    return Runs(
+        jobs=tuple(kept), cases=cases, notes=tuple(notes), skipped=tuple(skipped), verify=verify
+    )
 
 
 # --------------------------------------------------------------------------- configurations

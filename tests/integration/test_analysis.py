@@ -168,7 +168,7 @@ def test_shards_of_one_configuration_are_merged(sweep, tmp_path):
     for k in (0, 1):  # one case per shard folder
         (tmp_path / f"shard{k}").mkdir()
         cases[cases["case"] == k].to_parquet(tmp_path / f"shard{k}" / "cases.parquet")
-    runs = load_runs([tmp_path])
+    runs = load_runs([tmp_path], verify=False)  # hand-made folders: nothing vouches for them
     summary = table1(runs.cases)
     assert len(summary) == 1 and summary["n_cases"].iloc[0] == 2 and summary["jobs"].iloc[0] == 2
     assert any("shards" in note for note in runs.notes)
@@ -259,7 +259,7 @@ def test_steps_take_the_settings_of_their_cases(sweep, tmp_path):
     steps.assign(method="acp_w", ni=pd.array([None] * len(steps), dtype="Int64")).to_parquet(
         job / "steps.parquet"
     )
-    merged = load_runs([job]).steps()
+    merged = load_runs([job], verify=False).steps()  # (an edited steps table is refused)
     assert len(merged) == len(steps)
     assert not [c for c in merged.columns if c.endswith(("_x", "_y"))]
     assert merged["ni"].isna().all() and (merged["method"] == "acp_w").all()
@@ -368,13 +368,16 @@ def test_damaged_tables_are_named_before_any_notebook(sweep, tmp_path, capsys):
     assert "Traceback" not in out.stderr and not out_dir.exists()
 
 
-def test_a_merged_table_older_than_its_per_case_files_is_a_warning(sweep, tmp_path):
+def test_a_merged_table_older_than_its_per_case_files_is_refused_or_a_warning(sweep, tmp_path):
     job = copy_job(sweep, "icp", tmp_path / "job")
     cases = pd.read_parquet(job / "cases.parquet")
     cases[cases["case"] == 0].to_parquet(job / "cases.parquet")  # as after a killed run
-    runs = load_runs([job])
+    with pytest.raises(AnalysisInputError, match="1 rows, the per-case files hold 2"):
+        load_runs([job])
+    runs = load_runs([job], verify="warn")
     assert len(runs.cases) == 1
     assert any("holds 1 case(s)" in n and "out of date" in n for n in runs.notes), runs.notes
+    assert any(n.startswith("WARNING: UNVERIFIED") for n in runs.notes), runs.notes
 
 
 def test_command_line_mistakes_are_refused_before_anything_is_written(sweep, tmp_path, capsys):
