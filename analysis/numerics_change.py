@@ -16,42 +16,36 @@ import numpy as np
 import pandas as pd
 
 from icp_pipeline.analysis.stats import bootstrap_mean
-from icp_pipeline.analysis.tables import load_runs
+from icp_pipeline.analysis.tables import CONFIG_COLUMNS, load_runs
 
 METRICS = ("success", "nt", "pl", "itr", "sd", "cr", "min_dist")
-# settings that identify a configuration (job_hash is excluded: it counts code-side settings)
-IDENTITY_FIRST, IDENTITY_LAST = "method", "windows"
-
-
-def identity_columns(cases: pd.DataFrame) -> list[str]:
-    """The setting columns of a cases table (between ``method`` and ``windows``)."""
-    columns = list(cases.columns)
-    return [c for c in columns[columns.index(IDENTITY_FIRST) : columns.index(IDENTITY_LAST) + 1]
-            if c != "job_hash"]  # fmt: skip
+# the settings that identify a configuration of the tables; not the job hash, which also counts
+# settings whose names changed with the code
+IDENTITY = tuple(c for c in CONFIG_COLUMNS if c != "job_hash")
 
 
 def _label(row: pd.Series, keys: list[str]) -> str:
-    shown = [f"{k}={row[k]}" for k in keys if pd.notna(row[k]) and k not in ("alpha",)]
-    return " ".join(shown)
+    return " ".join(f"{k}={row[k]}" for k in keys if pd.notna(row[k]))
 
 
 def paired_changes(old: pd.DataFrame, new: pd.DataFrame, seed: int = 0) -> pd.DataFrame:
     """One row per (configuration, metric) with n pairs, mean difference new - old and its 95 %
     interval; ``moved`` when the interval excludes 0."""
-    keys = [c for c in identity_columns(new) if c in old.columns]
+    keys = [c for c in IDENTITY if c in old.columns and c in new.columns]
     filled = [k + "_key" for k in keys]
     frames = []
     for frame in (old, new):
         frame = frame.copy()
         for k, f in zip(keys, filled, strict=True):
-            frame[f] = frame[k].astype(str)
+            frame[f] = frame[k].astype(object).map(lambda v: "null" if pd.isna(v) else str(v))
         frames.append(frame)
     pairs = frames[0].merge(frames[1], on=[*filled, "case"], suffixes=("_old", "_new"))
+    shown = [k for k, f in zip(keys, filled, strict=True) if pairs[f].nunique() > 1]  # varying
     rng = np.random.default_rng(seed)
     rows = []
-    for _, group in pairs.groupby(filled, sort=False):
+    for _, group in pairs.groupby(filled, sort=False, dropna=False):
         first = group.iloc[0]
-        label = _label(pd.Series({k: first[k + "_new"] for k in keys}), keys)
+        label = _label(pd.Series({k: first[k + "_new"] for k in shown}), shown)
         for metric in METRICS:
             both = group[[metric + "_old", metric + "_new"]].astype(float).dropna()
             diff = (both[metric + "_new"] - both[metric + "_old"]).to_numpy()
