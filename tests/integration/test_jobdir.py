@@ -93,14 +93,14 @@ def head() -> str:
 
 
 def rerun(job_dir, *args, env=None):
-    """A plain re-run. Should a commit land in this (shared) checkout after the job ran, the
-    re-run is rightly refused; it then resumes with allow_mixed_versions=true, and the test
-    goes on with what it is about."""
+    """A plain re-run. Should a commit land in this (shared) checkout after the job ran, or its
+    code change, the re-run is rightly refused; it then resumes with allow_mixed_versions=true,
+    and the test goes on with what it is about."""
     out = run(job_dir, *args, env=env)
     if out.returncode == 2 and "computed by another code version" in out.stderr:
         records = (job_dir / "provenance").glob("*.json")
         recorded = {json.loads(p.read_text())["code"]["commit"] for p in records}
-        if recorded != {head()}:
+        if recorded != {head()} or "content: recorded" in out.stderr:
             out = run(job_dir, *args, "allow_mixed_versions=true", env=env)
     return out
 
