@@ -21,6 +21,7 @@ from jupyter_client.manager import AsyncKernelManager
 from nbclient import NotebookClient
 
 import icp_pipeline
+from icp_pipeline.analysis.tables import VERIFY_ENV
 
 __all__ = [
     "NOTEBOOKS",
@@ -142,6 +143,9 @@ def execute_notebook(
     inject_parameters(nb, params)
     env = dict(os.environ)
     env["MPLBACKEND"] = "Agg"
+    env.pop(VERIFY_ENV, None)
+    if params.get("VERIFY") == "warn":  # --unverified: every notebook's load_runs says so
+        env[VERIFY_ENV] = "warn"
     env["PYTHONPATH"] = os.pathsep.join(
         filter(None, [str(_PACKAGE_ROOT.parent), env.get("PYTHONPATH")])
     )

@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -128,6 +129,17 @@ VERIFY_MODES = (True, "warn", False)
 (:func:`job_problems`): True refuses it, "warn" reads it with a ``WARNING: UNVERIFIED`` note
 naming every finding, False does not check (a caller that has just checked)."""
 UNVERIFIED = "WARNING: UNVERIFIED"
+VERIFY_ENV = "ICP_PIPELINE_ANALYSIS_VERIFY"
+"""Set to "warn" by the analysis command for the kernels of a ``--unverified`` run, so that a
+notebook that does not pass ``verify`` reads what the command let through and says so. No other
+value is honoured: the environment can never turn the check off."""
+
+
+def _mode(verify):
+    """``verify``, or for None the default: "warn" when ``VERIFY_ENV`` says so, else True."""
+    if verify is None:
+        return "warn" if os.environ.get(VERIFY_ENV) == "warn" else True
+    return verify
 
 
 def _difference(merged: pd.DataFrame, expected: pd.DataFrame) -> str:
@@ -222,7 +234,7 @@ def _absolute(folder, problem: str) -> str:
 
 
 def verify_runs(
-    jobs: Iterable[str | Path], tables: Sequence[str] = ("cases",), verify=True
+    jobs: Iterable[str | Path], tables: Sequence[str] = ("cases",), verify=None
 ) -> list[str]:
     """Check the merged ``tables`` of every job folder (:func:`job_problems`) as ``verify``
     says (``VERIFY_MODES``): raise AnalysisInputError naming the first folder that disagrees
@@ -236,6 +248,7 @@ def verify_runs(
 def _verified(job: Path, tables: Sequence[str], verify, notes: list[str]) -> None:
     """Check ``job`` (``job_problems``) as ``verify`` says (``VERIFY_MODES``): raise, note the
     findings in ``notes`` (and the log), or nothing."""
+    verify = _mode(verify)
     if verify not in VERIFY_MODES:
         raise ValueError(f"verify: must be one of {VERIFY_MODES}, got {verify!r}")
     if verify is False:
@@ -346,7 +359,7 @@ def _read_cases(job: Path) -> tuple[pd.DataFrame, list[str]]:
     return df.assign(job=str(job)), notes
 
 
-def check_steps(jobs: Iterable[str | Path], verify=True) -> list[str]:
+def check_steps(jobs: Iterable[str | Path], verify=None) -> list[str]:
     """Check that every job folder has a readable ``steps.parquet`` (and undamaged per-case
     files in ``steps/``) before anything reads the steps, and (``verify``, see
     ``VERIFY_MODES``) that it agrees with the per-case files and the manifest.
@@ -439,7 +452,7 @@ class Runs:
         return "\n".join(lines)
 
 
-def load_runs(paths: Iterable[str | Path], verify: bool | str = True) -> Runs:
+def load_runs(paths: Iterable[str | Path], verify: bool | str | None = None) -> Runs:
     """Read every job folder at or under ``paths`` into one table of cases.
 
     Cases of one configuration (:data:`CONFIG_COLUMNS`) from several job folders are merged; a
@@ -457,8 +470,9 @@ def load_runs(paths: Iterable[str | Path], verify: bool | str = True) -> Runs:
 
     ``verify`` (``VERIFY_MODES``): each job folder's ``cases.parquet`` is checked against its
     per-case files and manifest (:func:`job_problems`) and refused when they disagree (True),
-    read with a ``WARNING: UNVERIFIED`` note (``"warn"``), or not checked (False). Its
-    ``steps.parquet`` is checked when read (``Runs.steps``, ``check_steps``).
+    read with a ``WARNING: UNVERIFIED`` note (``"warn"``), or not checked (False); None: True,
+    or "warn" in a kernel of ``--unverified`` (``VERIFY_ENV``). Its ``steps.parquet`` is checked
+    when read (``Runs.steps``, ``check_steps``).
 
     Returns
     -------
@@ -470,6 +484,7 @@ def load_runs(paths: Iterable[str | Path], verify: bool | str = True) -> Runs:
         As :func:`find_jobs`; when a ``cases.parquet`` or a per-case file of ``cases/`` is
         damaged (naming the file), a table lacks a column, or no job folder holds a case.
     """
+    verify = _mode(verify)
     jobs = find_jobs(paths)
     frames, kept, skipped, notes = [], [], [], []
     for job in jobs:
