@@ -26,6 +26,15 @@ Checks, reporting every finding by the file or case it concerns:
   equal, steps and MCAP content are not compared. Cases whose numerics match count with their
   (exact, verified) zero differences; each must still reproduce bit for bit.
 
+A received folder is data (README, "Auditing a folder you received"): before anything is built,
+every path the audit reads is confined to the folder (a symbolic link leading out, a FIFO or
+device, or a path a manifest or provenance lists outside the folder is a mismatch line and is
+never opened) and every ``_target_`` of config.yaml is checked by name against the trusted ones
+(``trust.TargetPolicy``: this package's components, plus ``--trust-target PATH`` or
+``--trust-target MODULE.`` and the yamls of ``--searchpath DIR``); an untrusted one is refused
+before it is imported. Started with ``python -m``, the audit first drops the current directory
+from ``sys.path`` (``python -P`` or ``PYTHONSAFEPATH=1`` keeps it off from the start).
+
 Exit status:
 
   0  bit-exact: the numerics match the contract's and every re-executed case reproduces bit
@@ -34,27 +43,37 @@ Exit status:
      metric's interval lies within its tolerance, nothing is damaged or missing;
   1  differs or damaged: a mismatch where bit-exactness is expected, an interval outside its
      tolerance (or a metric without one), a damaged, missing or unlisted artefact;
-  2  unusable input: a missing folder, an unreadable config.yaml or tolerance file, a bad
-     argument, with a message naming the file or the argument.
+  2  unusable input: a missing folder, an unreadable config.yaml (or one that is a link leading
+     out of the folder) or tolerance file, an untrusted target, a bad argument, with a message
+     naming the file, the key or the argument.
 """
 
 from __future__ import annotations
+
+import os
+import sys
+
+if __name__ == "__main__":
+    # First, before anything that could import a target: `python -m` put the current
+    # directory first on sys.path, where a received folder's modules would be found.
+    _cwd = os.path.realpath(os.getcwd())
+    sys.path[:] = [p for p in sys.path if p and os.path.realpath(p) != _cwd]
 
 import argparse
 import fnmatch
 import functools
 import json
 import math
-import sys
 import tempfile
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 import pandas as pd
 import yaml
 
-from icp_pipeline import numerics
+from icp_pipeline import numerics, trust
 from icp_pipeline.instantiate import ConfigError, build_components
 from icp_pipeline.job import JobSpec
 from icp_pipeline.jobdir import TABLES, JobFolder, JobFolderError, expected_logs, read_parquet
@@ -228,36 +247,176 @@ def render_intervals(intervals: list[MetricInterval], cases: int) -> list[str]:
 # --------------------------------------------------------------------------- loading
 
 
-def load(job_dir: Path):
-    """(folder, spec, components) of a job folder; AuditInputError naming the file when the
-    folder or its configuration cannot be used."""
+class Confinement:
+    """Every path the audit reads from a job folder, confined to it: no entry of the folder may
+    be a symbolic link leading out of it or anything but a file or folder (a FIFO, socket or
+    device), and a path that the manifest or a case's provenance lists must name a file inside
+    (relative, without '..', resolving inside). Each violation is a mismatch line (a damaged or
+    forged folder: exit 1) and the path is never opened; a case with such a file is not checked
+    further (``tainted``)."""
+
+    def __init__(self, root: Path, report: AuditReport) -> None:
+        self.given = Path(root)
+        self.root = self.given.resolve()
+        self.report = report
+        self.blocked: set[str] = set()  # relative names never to be read
+        self.tainted: set[int] = set()  # cases with a file outside or blocked
+        for folder, subfolders, files in os.walk(self.root):  # links are not followed
+            subfolders.sort()
+            for name in sorted([*subfolders, *files]):
+                path = Path(folder) / name
+                if path.is_symlink():
+                    if not self._inside(path):
+                        self._block(path, f"a symbolic link leading out of the job folder (to "
+                                    f"{os.readlink(path)}): not read")  # fmt: skip
+                elif not (path.is_dir() or path.is_file()):
+                    self._block(path, "not a file or folder (a FIFO, socket or device): not read")
+
+    def _inside(self, path: Path) -> bool:
+        real = Path(os.path.realpath(path))
+        return real == self.root or self.root in real.parents
+
+    def _block(self, path: Path, why: str) -> None:
+        name = path.relative_to(self.root).as_posix()
+        self.blocked.add(name)
+        self.report.problems.append(f"{name}: {why}")
+
+    def _is_blocked(self, name: str) -> bool:
+        return any(name == b or name.startswith(b + "/") for b in self.blocked)
+
+    def outside(self, name: str) -> bool:
+        """Whether a listed ``name`` leads out of the folder (absolute, '..', resolving out)."""
+        pure = PurePosixPath(name)
+        if not name or "\\" in name or pure.is_absolute() or ".." in pure.parts:
+            return True
+        return not self._inside(self.root / pure)
+
+    def readable(self, path: Path) -> bool:
+        """Whether the audit may open ``path`` (under the folder as given)."""
+        try:
+            name = Path(path).relative_to(self.given).as_posix()
+        except ValueError:
+            return False
+        return not self._is_blocked(name) and not self.outside(name)
+
+    def listed(self, owner: str, names: Iterable[str]) -> bool:
+        """Check the names a file ``owner`` lists: each leading out is a mismatch line; True
+        when all may be read."""
+        ok = True
+        for name in names:
+            if self.outside(name):
+                self.report.problems.append(
+                    f"{owner}: lists {name!r}, a path outside the job folder (not read)"
+                )
+                ok = False
+            elif self._is_blocked(name):
+                ok = False  # its own line says why
+        return ok
+
+    def check_cases(self, folder: JobFolder, cases: Iterable[int], logs: tuple[str, ...]) -> None:
+        """Taint every case whose provenance, tables or recordings, or a file its provenance
+        lists, may not be read."""
+        for case in cases:
+            own = [folder.provenance_file(case), *(folder.case_file(t, case) for t in TABLES)]
+            own += [folder.log_file(case, suffix) for suffix in logs]
+            if not all(self.readable(p) for p in own):
+                self.tainted.add(case)
+                continue
+            try:
+                record = folder.read_provenance(case)
+            except JobFolderError:
+                continue  # reported with the case
+            owner = folder.relative(folder.provenance_file(case))
+            if not self.listed(owner, record["artefacts"]):
+                self.tainted.add(case)
+
+
+def _job_folder(job_dir: Path) -> JobFolder:
     if not job_dir.exists():
         raise AuditInputError(f"JOB: {job_dir} does not exist")
     if not job_dir.is_dir():
         raise AuditInputError(f"JOB: {job_dir} is not a folder")
-    folder = JobFolder(job_dir)
+    return JobFolder(job_dir)
+
+
+def load_spec(folder: JobFolder, guard: Confinement, policy: trust.TargetPolicy) -> JobSpec:
+    """The folder's stored spec, once config.yaml is confined to the folder and every target
+    it names is trusted (``trust.check_config``: by name, nothing imported or built);
+    AuditInputError naming the file and key otherwise."""
+    config = folder.config
+    if not config.is_file() and not config.is_symlink():
+        raise AuditInputError(
+            f"JOB: {folder.root} is not a job folder of icp_pipeline (no config.yaml)"
+        )
+    if not guard.readable(config):
+        raise AuditInputError(
+            f"{config}: a symbolic link leading out of the job folder, or not a file: not read"
+        )
+    try:
+        stored = yaml.safe_load(config.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as err:
+        reason = " ".join(str(err).split())
+        raise AuditInputError(f"{config}: not readable YAML ({reason})") from None
+    try:
+        trust.check_config(stored, policy)
+    except trust.UntrustedTarget as err:
+        raise AuditInputError(f"{config}: {err}") from None
     try:
         spec = folder.stored_spec()
     except JobFolderError as err:
         raise AuditInputError(str(err)) from None
     if spec is None:
         raise AuditInputError(
-            f"JOB: {job_dir} is not a job folder of icp_pipeline (no config.yaml)"
+            f"JOB: {folder.root} is not a job folder of icp_pipeline (no config.yaml)"
         )
+    return spec
+
+
+def build(folder: JobFolder, spec: JobSpec):
+    """The components of ``spec`` (under the trust policy in force); AuditInputError naming
+    the file and key when they cannot be built."""
     try:
-        components = build_components(spec)
+        return build_components(spec)
     except ConfigError as err:
         raise AuditInputError(f"{folder.config}: {err}") from None
-    return folder, spec, components
+
+
+def load(job_dir: Path, policy: trust.TargetPolicy | None = None):
+    """(folder, spec, components) of a job folder under ``policy`` (default: this package's
+    targets only); AuditInputError naming the file when it cannot be used."""
+    policy = trust.package_policy() if policy is None else policy
+    with trust.enforcing(policy):
+        folder = _job_folder(Path(job_dir))
+        guard = Confinement(folder.root, AuditReport(folder.root))
+        spec = load_spec(folder, guard, policy)
+        return folder, spec, build(folder, spec)
+
+
+def _read_table(folder: JobFolder, path: Path) -> pd.DataFrame:
+    """``read_parquet``, any failure a JobFolderError naming the file (a flipped byte in the
+    pandas metadata fails after pyarrow read the file, as a UnicodeDecodeError)."""
+    try:
+        return read_parquet(path)
+    except JobFolderError:
+        raise
+    except Exception as err:
+        raise JobFolderError(
+            f"{folder.relative(path)}: not a readable parquet table ({type(err).__name__}: "
+            f"{' '.join(str(err).split())})"
+        ) from None
 
 
 # --------------------------------------------------------------------------- folder checks
 
 
-def check_manifest(folder: JobFolder, spec: JobSpec, finished: list[int], report) -> None:
+def check_manifest(
+    folder: JobFolder, spec: JobSpec, finished: list[int], report, guard: Confinement
+) -> None:
     """The manifest's hashes against the files, its identity and provenance summary against
-    config.yaml and the per-case records."""
+    config.yaml and the per-case records (only files inside the folder are read)."""
     job_dir, path = folder.root, folder.manifest
+    if not guard.readable(path):
+        return  # the link's own line says why
     if not path.is_file():
         report.problems.append(f"{path}: missing")
         return
@@ -275,7 +434,10 @@ def check_manifest(folder: JobFolder, spec: JobSpec, finished: list[int], report
             f"{path}: config hash {manifest.get('config_hash')!r} does not match config.yaml "
             f"({spec.job_hash!r})"
         )
+    guard.listed(folder.relative(path), listed)
+    listed = {k: v for k, v in listed.items() if guard.readable(job_dir / k)}
     present = {p.relative_to(job_dir).as_posix() for p in artefacts(job_dir)}
+    present = {name for name in present if guard.readable(job_dir / name)}
     for name in sorted(set(listed) - present):
         report.problems.append(f"{name}: listed in the manifest but missing")
     for name in sorted(present - set(listed)):
@@ -297,21 +459,27 @@ def check_manifest(folder: JobFolder, spec: JobSpec, finished: list[int], report
         )
 
 
-def check_cases(folder: JobFolder, spec: JobSpec, report: AuditReport) -> list[int]:
+def check_cases(
+    folder: JobFolder, spec: JobSpec, report: AuditReport, guard: Confinement
+) -> list[int]:
     """Every case of the configuration (and any other the folder holds) finished with every
     file it lists intact and the recordings the record group asks for; returns the cases whose
-    tables are intact (those the merged tables hold)."""
+    tables are intact (those the merged tables hold). A case with a file outside the folder
+    (``guard``) is not finished, and none of its files is read."""
     logs = expected_logs(spec)
     cases = sorted(set(spec.case_ids) | set(folder.stored_cases()))
     report.expected_cases = len(cases)
+    guard.check_cases(folder, cases, logs)
     for case in cases:
+        if case in guard.tainted:
+            continue  # its files' lines say why
         problems = folder.case_problems(case, logs, every_file=True)
         if problems:
             report.problems.extend(p if p.startswith("case ") else f"case {case}: {p}"
                                    for p in problems)  # fmt: skip
         else:
             report.finished_cases.append(case)
-    merged = [k for k in cases if folder.finished(k)]
+    merged = [k for k in cases if k not in guard.tainted and folder.finished(k)]
     if not merged:
         report.problems.append(f"{folder.root}: no finished case: nothing was computed here")
     return merged
@@ -328,12 +496,17 @@ def _difference(merged: pd.DataFrame, expected: pd.DataFrame) -> str:
     return "its column types differ from the per-case files'"
 
 
-def check_merged(folder: JobFolder, finished: list[int], report: AuditReport) -> None:
-    """cases.parquet and steps.parquet equal the concatenation of the finished cases' files."""
+def check_merged(
+    folder: JobFolder, finished: list[int], report: AuditReport, guard: Confinement
+) -> None:
+    """cases.parquet and steps.parquet equal the concatenation of the finished cases' files (a
+    table that cannot be read is a mismatch naming it)."""
     for table in TABLES:
+        if not guard.readable(folder.merged(table)):
+            continue  # the link's own line says why
         try:
-            merged = read_parquet(folder.merged(table))
-            parts = [read_parquet(folder.case_file(table, k)) for k in finished]
+            merged = _read_table(folder, folder.merged(table))
+            parts = [_read_table(folder, folder.case_file(table, k)) for k in finished]
         except JobFolderError as err:
             report.problems.append(str(err))
             continue
@@ -507,7 +680,13 @@ def sample_cases(candidates: list[int], k: int | None, seed: int) -> list[int]:
 
 
 def reexecute(
-    folder, spec, components, cases: list[int], differing: set[int], report: AuditReport
+    folder,
+    spec,
+    components,
+    cases: list[int],
+    differing: set[int],
+    report: AuditReport,
+    guard: Confinement | None = None,
 ) -> list[tuple[int, dict, dict]]:
     """Re-execute ``cases`` and compare each bit for bit with its stored row, steps and MCAP
     content: a difference is a problem unless the case is among ``differing`` (its numerics
@@ -518,8 +697,8 @@ def reexecute(
     with tempfile.TemporaryDirectory() as tmp:
         for k in cases:
             try:
-                stored_row = read_parquet(folder.case_file("cases", k)).iloc[0].to_dict()
-                stored_steps = read_parquet(folder.case_file("steps", k))
+                stored_row = _read_table(folder, folder.case_file("cases", k)).iloc[0].to_dict()
+                stored_steps = _read_table(folder, folder.case_file("steps", k))
             except (JobFolderError, IndexError) as err:
                 report.problems.append(f"case {k}: not re-executed: {err}")
                 continue
@@ -536,7 +715,7 @@ def reexecute(
             rows.append((k, stored_row, fresh_row))
             found = row_problems(k, stored_row, fresh_row)
             found += steps_problems(k, stored_steps, _through_parquet(steps, tmp))
-            if stored_log.exists():
+            if stored_log.exists() and (guard is None or guard.readable(stored_log)):
                 try:
                     same = mcap_content_hash(stored_log) == mcap_content_hash(recorders[0].path)
                 except ValueError as err:  # McapLogError names the file: damage, not numerics
@@ -652,23 +831,42 @@ def compare_statistically(
 # --------------------------------------------------------------------------- entry
 
 
-def audit(job_dir: Path, max_cases: int | None = None, seed: int = 0) -> AuditReport:
+def audit(
+    job_dir: Path,
+    max_cases: int | None = None,
+    seed: int = 0,
+    policy: trust.TargetPolicy | None = None,
+) -> AuditReport:
     """Audit a job folder (see the module docstring); ``max_cases``: re-execute a random
-    sample of that many cases (all by default), drawn with ``seed``. AuditInputError when the
-    folder cannot be audited at all."""
-    folder, spec, components = load(Path(job_dir))
+    sample of that many cases (all by default), drawn with ``seed``; ``policy``: the targets
+    its configuration may build (default: this package's components only). AuditInputError
+    when the folder cannot be audited at all."""
+    policy = trust.package_policy() if policy is None else policy
+    with trust.enforcing(policy):
+        return _audit(Path(job_dir), max_cases, seed, policy)
+
+
+def _audit(job_dir: Path, max_cases: int | None, seed: int, policy) -> AuditReport:
+    folder = _job_folder(job_dir)
     report = AuditReport(folder.root)
-    finished = check_cases(folder, spec, report)
-    check_manifest(folder, spec, finished, report)
-    check_merged(folder, finished, report)
+    guard = Confinement(folder.root, report)  # first: nothing outside the folder is read
+    spec = load_spec(folder, guard, policy)  # nothing untrusted is imported
+    finished = check_cases(folder, spec, report, guard)  # the hashes, before building
+    check_manifest(folder, spec, finished, report, guard)
+    check_merged(folder, finished, report, guard)
     check_versions(folder, finished, report)
     cases = sorted(set(spec.case_ids) | set(folder.stored_cases()))
-    differing = check_numerics(folder, cases, report)
-    candidates = [k for k in cases if all(folder.case_file(t, k).is_file() for t in TABLES)]
+    differing = check_numerics(folder, [k for k in cases if k not in guard.tainted], report)
+    components = build(folder, spec)
+    candidates = [
+        k
+        for k in cases
+        if k not in guard.tainted and all(folder.case_file(t, k).is_file() for t in TABLES)
+    ]
     chosen = sample_cases(candidates, max_cases, seed)
     if max_cases is not None and len(chosen) < len(candidates):
         report.sample = f"a sample of {max_cases} of {len(candidates)}, seed {seed}"
-    rows = reexecute(folder, spec, components, chosen, differing, report)
+    rows = reexecute(folder, spec, components, chosen, differing, report, guard)
     if report.statistical:
         if not differing & set(report.checked_cases):
             report.warnings.append(
@@ -713,16 +911,68 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--seed", type=_seed, default=0, metavar="S", help="seed of the sample (default 0)"
     )
+    parser.add_argument(
+        "--trust-target", type=_trust, action="append", default=[], metavar="TARGET",
+        help="also build this _target_: a dotted path (my_pkg.MyPredictor), or every target "
+        "defined under a module prefix ending in '.' (my_pkg.); repeatable",
+    )  # fmt: skip
+    parser.add_argument(
+        "--searchpath", type=_config_folder, action="append", default=[], metavar="DIR",
+        help="a config folder of yours (as hydra.searchpath): trust every _target_ its yamls "
+        "name; repeatable",
+    )  # fmt: skip
     return parser
+
+
+def _trust(text: str) -> str:
+    try:
+        return trust.parse_trust(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
+def _config_folder(text: str) -> Path:
+    path = Path(text.removeprefix("file://")).expanduser()
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r}: not a folder")
+    return path
+
+
+def _keep_folder_off_sys_path(job_dir: Path) -> str | None:
+    """Drop every sys.path entry inside the audited folder; the name of a module already
+    imported from inside it (python -m ran from the folder without -P), or None."""
+    root = Path(os.path.realpath(job_dir))
+
+    def inside(path: str) -> bool:
+        real = Path(os.path.realpath(path))
+        return real == root or root in real.parents
+
+    sys.path[:] = [p for p in sys.path if p and not inside(p)]
+    for name, module in list(sys.modules.items()):
+        file = getattr(module, "__file__", None)
+        if isinstance(file, str) and os.path.isabs(file) and inside(file):  # torch.ops: "_ops.py"
+            return name
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    imported = _keep_folder_off_sys_path(args.job_dir) if args.job_dir.is_dir() else None
+    if imported is not None:
+        print(f"error: {args.job_dir}: module {imported!r} was imported from inside the job "
+              "folder before the audit began; run the audit with python -P (or "
+              "PYTHONSAFEPATH=1) from outside the folder", file=sys.stderr)  # fmt: skip
+        return UNUSABLE
     try:
-        report = audit(args.job_dir, args.cases, args.seed)
+        policy = trust.package_policy(args.trust_target, args.searchpath)
+    except ValueError as error:
+        print(f"error: --searchpath: {' '.join(str(error).split())}", file=sys.stderr)
+        return UNUSABLE
+    try:
+        report = audit(args.job_dir, args.cases, args.seed, policy)
     except AuditInputError as error:
-        message = str(error)
+        message = " ".join(str(error).split())
         if message.startswith("JOB:"):
             parser.error(message)
         print(f"error: {message}", file=sys.stderr)
@@ -730,7 +980,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as error:  # a damaged folder must never end in a traceback
         print(
             f"error: {args.job_dir}: the audit could not continue ({type(error).__name__}: "
-            f"{error})",
+            f"{' '.join(str(error).split())})",
             file=sys.stderr,
         )
         return UNUSABLE

@@ -24,10 +24,13 @@ from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from hydra._internal.utils import _locate  # get_object without its error log line
 from hydra.core.config_store import ConfigStore
 from hydra.errors import InstantiationException
-from hydra.utils import get_object, instantiate
+from hydra.utils import instantiate
 from omegaconf import MISSING, OmegaConf
+
+from icp_pipeline import trust
 
 if TYPE_CHECKING:
     from icp_pipeline.job import JobSpec
@@ -216,13 +219,20 @@ def check_top_level(cfg: dict) -> None:
 
 
 def _target(node: dict, path: str) -> typing.Callable:
+    """The callable ``node`` names, looked up through the trust policy (``trust.locate``: under
+    the audit's, a target outside it is refused before anything is imported)."""
+    if not isinstance(node, dict):
+        raise ConfigError(path, node, "must be a component node with a _target_ (dotted path)")
     name = node.get("_target_")
     if not isinstance(name, str) or not name:
         raise ConfigError(f"{path}._target_", name, "a component needs a _target_ (dotted path)")
     try:
-        return get_object(name)
+        return trust.locate(name, f"{path}._target_", finder=_locate)
+    except trust.UntrustedTarget as err:
+        raise ConfigError(err.key, err.value, err.why) from None
     except Exception as err:  # hydra raises ImportError or a generic error text
-        raise ConfigError(f"{path}._target_", name, f"cannot be imported ({err})") from None
+        reason = " ".join(str(err).split())  # Hydra's text spans lines
+        raise ConfigError(f"{path}._target_", name, f"cannot be imported ({reason})") from None
 
 
 def _parameters(target) -> tuple[dict[str, inspect.Parameter], dict[str, object], bool]:
@@ -320,6 +330,15 @@ def _node_at(node: dict, root: str, key: str) -> dict:
 
 
 def _instantiate(node: dict, path: str, **kwargs):
+    if trust.active() is not None:  # every target Hydra would import, through the policy
+        try:
+            trust.check_config(node, trust.active(), path)
+            for key, name in trust.targets(node, path):
+                trust.locate(name, key, finder=_locate)
+        except trust.UntrustedTarget as err:
+            raise ConfigError(err.key, err.value, err.why) from None
+        except Exception as err:
+            raise ConfigError(path, _NO_VALUE, f"cannot be imported ({err})") from None
     try:
         return instantiate(OmegaConf.create({path: node})[path], _convert_="all", **kwargs)
     except InstantiationException as err:

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 
+from icp_pipeline import trust
 from icp_pipeline.sim.scenario import Scenario
 
 GROUPS = ("scenario", "simulator", "predictor", "planner", "method")
@@ -66,8 +67,10 @@ _SETTING_COLUMNS = {"undersized": "undersized_rule"}
 
 
 def takes(target_name: str, argument: str) -> bool:
-    """Whether the callable named ``target_name`` (a dotted path) accepts ``argument``."""
-    target = pydoc.locate(target_name)
+    """Whether the callable named ``target_name`` (a dotted path, the method's) accepts
+    ``argument``. The lookup is the trust policy's (``trust.locate``): under the audit's, a
+    target outside it is refused before anything is imported."""
+    target = trust.locate(target_name, "method._target_", finder=pydoc.locate)
     if target is None:
         return False
     try:
