@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import atexit
 import gc
+import re
 import sys
 from collections.abc import Iterable
 from pathlib import Path
@@ -21,16 +22,81 @@ from hydra.core.utils import setup_globals
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
-from icp_pipeline.instantiate import CONFIG_PATH, ConfigError, build_components, spec_from_config
+from icp_pipeline.instantiate import (
+    CONFIG_PATH,
+    ConfigError,
+    build_components,
+    check_keys,
+    spec_from_config,
+    unread_reason,
+)
 
 JOBLIB_LAUNCHER = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
 # What checking a point gives: (its composed config, None), or (None, why it is refused).
 Checked = tuple[DictConfig | None, str | None]
 
 
-def refuse(error: Exception) -> None:
-    print(f"error: {error}", file=sys.stderr)
+def refuse(error: Exception | str) -> None:
+    """Print ``error`` as one line and exit 2 (a refused configuration)."""
+    print(f"error: {' '.join(str(error).split())}", file=sys.stderr)
     sys.exit(2)
+
+
+_HYDRA_NOISE = ("full_key:", "object_type=", "reference_type=", "Set the environment variable")
+
+
+def composition_message(error: Exception) -> str:
+    """One line for an error of Hydra's composition: a key that is not in the configuration
+    (Hydra's "not in struct") named with the closest known key, like a key nothing reads
+    (``instantiate.check_keys``); any other error's lines joined, the key it names first."""
+    from omegaconf.errors import ConfigAttributeError, ConfigKeyError
+
+    cause = error.__cause__
+    text = str(error) if cause is None else f"{error}\n{cause}"
+    added = re.search(r"use \+(\S+?)=(.*)$", text, re.MULTILINE)
+    override = re.match(r"Could not override '([^']+)'", text)
+    if override and isinstance(cause, ConfigKeyError | ConfigAttributeError):
+        key = override.group(1)
+        value = added.group(2) if added else None
+        shown = "" if value is None else f" = {value!r}"
+        return f"config key '{key}'{shown}: not in the configuration; {unread_reason(key)}"
+    lines, options = [], []
+    for line in text.splitlines():
+        if line.startswith("Config search path"):
+            break
+        if line.startswith("\t"):
+            options.append(line.strip())
+        elif line.strip() and not line.strip().startswith(_HYDRA_NOISE):
+            lines.append(line.strip())
+    message = "; ".join(lines)
+    if options:
+        message += " " + ", ".join(options)
+    where = re.search(r"full_key: (\S+)", text)
+    return f"config key '{where.group(1)}': {message}" if where else message
+
+
+def report_composition_errors() -> None:
+    """Make Hydra's composition errors (an override of a key the configuration has not, a
+    wrong type, a missing option) exit 2 with one line (``composition_message``), as every
+    refused configuration does, instead of Hydra's several lines and exit 1."""
+    import hydra._internal.utils as hydra_utils
+    from hydra.errors import ConfigCompositionException, OverrideParseException
+
+    report = hydra_utils.run_and_report
+    if getattr(report, "composition_errors_reported", False):
+        return
+
+    def run_and_report(func):
+        def composing():
+            try:
+                return func()
+            except (ConfigCompositionException, OverrideParseException) as error:
+                refuse(composition_message(error))
+
+        return report(composing)
+
+    run_and_report.composition_errors_reported = True
+    hydra_utils.run_and_report = run_and_report
 
 
 def exit_without_final_collection() -> None:
@@ -56,13 +122,18 @@ def sweep_points(config: DictConfig) -> list[list[str]]:
 def check_point(loader, config: DictConfig, overrides: list[str]) -> Checked:
     """Compose one point of the sweep of ``config`` as its job will be composed (the
     launchers' ``load_sweep_config``) and build its components."""
+    from hydra.errors import ConfigCompositionException, OverrideParseException
+
     try:
         cfg = loader.load_sweep_config(config, list(overrides))
+        check_keys(cfg)
         choices = OmegaConf.to_container(cfg.hydra.runtime.choices)
         build_components(spec_from_config(cfg, choices))
     except ConfigError as error:
         return None, str(error)
-    except Exception as error:  # a composition error of one point
+    except (ConfigCompositionException, OverrideParseException) as error:
+        return None, composition_message(error)
+    except Exception as error:  # any other error of one point
         return None, f"{type(error).__name__}: {error}"
     return cfg, None
 
@@ -176,6 +247,7 @@ def main(cfg: DictConfig) -> None:
     runtime = HydraConfig.get().runtime
     folder = JobFolder(Path(runtime.output_dir))
     try:
+        check_keys(cfg, HydraConfig.get())  # a key nothing reads: before any work
         spec = spec_from_config(cfg, OmegaConf.to_container(runtime.choices))
         components = build_components(spec)
         print(f"job folder: {folder.root}")
@@ -224,6 +296,7 @@ def check_output_dirs(argv: list[str]) -> None:
 def cli() -> None:
     sys.argv = hoist_multirun_flag(sys.argv)
     check_output_dirs(sys.argv)
+    report_composition_errors()
     exit_without_final_collection()
     main()
 

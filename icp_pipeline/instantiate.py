@@ -14,12 +14,15 @@ composes configurations and never builds a component, and its pool starts that m
 
 from __future__ import annotations
 
+import dataclasses
+import difflib
 import functools
 import inspect
 import logging
 import re
 import types
 import typing
+from collections.abc import Iterator
 from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -383,7 +386,10 @@ def check_spec(spec: JobSpec) -> None:
     check_top_level(cfg)
     for group in GROUPS:
         check_node(cfg[group], group, RUNTIME_ARGUMENTS.get(group, ()))
-    for name, node in (cfg.get("record") or {}).items():
+    record = cfg.get("record") or {}
+    if not isinstance(record, dict):
+        raise ConfigError("record", record, "must be a mapping of recorder name to node")
+    for name, node in record.items():
         check_node(node, f"record.{name}", RUNTIME_ARGUMENTS["record"])
     from icp_pipeline.limits import check_limits
 
@@ -447,15 +453,249 @@ def spec_from_config(cfg, choices: dict[str, str]) -> JobSpec:
     return JobSpec.from_config(plain, {g: choices.get(g) for g in GROUPS})
 
 
+# --------------------------------------------------------------------------- consumed keys
+
+COMPONENT_NODES = (*GROUPS, "record")
+SHORTHANDS = ("humans", "ni", "cs", "es", "alpha", "cases", "seed")
+# The name components give a key of the primary config (``dt: ${physics.time_step}``): the
+# key suggested for one that nothing reads, before difflib's closest.
+ALIASES = {"dt": "time_step", "timestep": "time_step", "step": "time_step"}
+_REFERENCE = re.compile(r"\$\{\s*([A-Za-z_][\w-]*(?:\.[\w-]+)*)\s*\}")  # ${a.b}, not ${f:x}
+
+
+@dataclass(frozen=True)
+class KeySet:
+    """Keys that something reads: ``keys`` (dotted key -> what reads it) and ``nodes`` (dotted
+    key -> what reads every key below it)."""
+
+    keys: dict[str, str] = field(default_factory=dict)
+    nodes: dict[str, str] = field(default_factory=dict)
+
+    def __contains__(self, name: str) -> bool:
+        return self.reads(name)
+
+    def reads(self, name: str) -> bool:
+        return name in self.keys or any(
+            name == node or name.startswith(node + ".") for node in self.nodes
+        )
+
+    def holds_below(self, name: str) -> bool:
+        """Whether some key read lies below ``name`` (its children are then looked at)."""
+        return any(k.startswith(name + ".") for k in (*self.keys, *self.nodes))
+
+    def __or__(self, other: KeySet) -> KeySet:
+        return KeySet({**self.keys, **other.keys}, {**self.nodes, **other.nodes})
+
+
+@dataclass(frozen=True)
+class KeyRegistry:
+    """Every key of a composed configuration that something reads: the one list that the check
+    of a configuration (``unknown_keys``, before any work) and the tests enumerate.
+
+    ``task``: the primary config's own keys (shorthands, physics, the job's settings; from
+    ``JobSchema``) and its component nodes (checked against their targets' signatures by
+    ``check_node``); ``hydra``: Hydra's own (``HydraConf``; its open mappings — logging,
+    callbacks, environment, sweep parameters — read whatever they hold); ``launchers`` and
+    ``sweepers``: per plugin ``_target_``, its keys under ``hydra.launcher`` / ``hydra.sweeper``
+    (only the selected one's are read); ``switches``: the config groups selected on the command
+    line (``method=icp``). A key that an interpolation of the configuration references is read
+    too (``${physics.time_step}``)."""
+
+    task: KeySet
+    hydra: KeySet
+    launchers: dict[str, KeySet]
+    sweepers: dict[str, KeySet]
+    switches: dict[str, str]
+
+    @property
+    def keys(self) -> dict[str, str]:
+        """Every key and node read whatever the plugins (dotted key -> what reads it)."""
+        every = self.task | self.hydra
+        return {**every.keys, **every.nodes}
+
+    def reading(self, config: dict) -> KeySet:
+        """What reads the keys of ``config`` (a plain composed configuration): the task's and
+        Hydra's keys, the selected launcher's and sweeper's, every interpolated reference."""
+        found = self.task | self.hydra
+        hydra = config.get("hydra") if isinstance(config.get("hydra"), dict) else {}
+        for group, plugins in (("launcher", self.launchers), ("sweeper", self.sweepers)):
+            node = hydra.get(group)
+            target = node.get("_target_") if isinstance(node, dict) else None
+            found = found | plugins.get(
+                target, KeySet(nodes={f"hydra.{group}": f"the {group} plugin {target}"})
+            )
+        references = {r: "an interpolation" for r in _references(config)}
+        return found | KeySet(nodes=references)
+
+
+def _schema_keys(schema, prefix: str, reader, found: KeySet, skip=()) -> None:
+    """Add the fields of the dataclass ``schema`` under ``prefix`` to ``found``: a nested
+    dataclass field key by key, a mapping field as a node; ``reader(name)`` says who reads."""
+    hints = typing.get_type_hints(schema)
+    for f in dataclasses.fields(schema):
+        if f.name in skip:
+            continue
+        name = f"{prefix}.{f.name}" if prefix else f.name
+        hint = hints.get(f.name, Any)
+        inner = [a for a in typing.get_args(hint) if a is not type(None)]
+        if typing.get_origin(hint) in (typing.Union, types.UnionType) and len(inner) == 1:
+            hint = inner[0]  # Optional[X]
+        if is_dataclass(hint):
+            _schema_keys(hint, name, reader, found)
+        elif hint is dict or typing.get_origin(hint) is dict:
+            found.nodes[name] = f"{reader(name)} (any key below)"
+        else:
+            found.keys[name] = reader(name)
+
+
+def _task_reader(name: str) -> str:
+    top = name.split(".")[0]
+    if top in SHORTHANDS:
+        return "shorthand, interpolated into the groups (conf/config.yaml)"
+    if top == "physics":
+        return "physical constant, interpolated into its consumers (conf/config.yaml)"
+    return f"job setting (JobSchema.{name})"
+
+
+def _plugins(group: str) -> dict[str, KeySet]:
+    """Per installed Hydra plugin of ``group`` (launcher, sweeper): its ``_target_`` -> keys."""
+    from hydra.core.plugins import Plugins
+
+    Plugins.instance()  # imports the installed plugins, which store their configs
+    found = {}
+    for entry in ConfigStore.instance().repo.get("hydra", {}).get(group, {}).values():
+        node = getattr(entry, "node", None)
+        if not OmegaConf.is_dict(node) or "_target_" not in node:
+            continue
+        target, schema, keys = node["_target_"], OmegaConf.get_type(node), KeySet()
+        if is_dataclass(schema):
+            _schema_keys(schema, f"hydra.{group}", lambda _, t=target: t, keys)
+        else:
+            keys.keys.update({f"hydra.{group}.{k}": target for k in node})
+        found[target] = keys
+    return found
+
+
+@functools.cache
+def key_registry() -> KeyRegistry:
+    """The registry of every key something reads (``KeyRegistry``), built once per process."""
+    from hydra.conf import HydraConf
+
+    from icp_pipeline.trust import package_conf
+
+    task = KeySet()
+    _schema_keys(JobSchema, "", _task_reader, task, skip=COMPONENT_NODES)
+    for group in GROUPS:
+        task.nodes[group] = f"the {group} component: each key an argument of its _target_"
+    task.nodes["record"] = "the recorders: each a node of a recorder _target_"
+    hydra = KeySet()
+    _schema_keys(HydraConf, "hydra", lambda _: "Hydra", hydra, skip=("launcher", "sweeper"))
+    for entry in HydraConf().defaults:  # Hydra's own config groups (hydra/env: an empty node)
+        for group in entry if isinstance(entry, dict) else ():
+            if f"hydra.{group}" not in hydra.keys and group not in ("launcher", "sweeper"):
+                hydra.nodes.setdefault(f"hydra.{group}", f"Hydra's config group hydra/{group}")
+    conf = package_conf()
+    switches = {
+        p.name: f"selects conf/{p.name}/<option>.yaml"
+        for p in sorted(conf.iterdir())
+        if p.is_dir() and not p.name.startswith(("_", "."))
+    }
+    return KeyRegistry(task, hydra, _plugins("launcher"), _plugins("sweeper"), switches)
+
+
+def _plain(cfg) -> dict:
+    if OmegaConf.is_config(cfg):
+        return OmegaConf.to_container(cfg, resolve=False, throw_on_missing=False)
+    return dict(cfg)
+
+
+def _references(node) -> Iterator[str]:
+    """The keys that interpolations in a plain configuration tree reference."""
+    if isinstance(node, dict):
+        for value in node.values():
+            yield from _references(value)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _references(value)
+    elif isinstance(node, str) and "${" in node:
+        yield from _REFERENCE.findall(node)
+
+
+def _unread(node: dict, prefix: str, reading: KeySet) -> Iterator[tuple[str, object]]:
+    for key, value in node.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if reading.reads(name):
+            continue
+        if isinstance(value, dict) and reading.holds_below(name):
+            yield from _unread(value, name, reading)
+        else:
+            yield name, value
+
+
+def unknown_keys(cfg, hydra=None) -> list[str]:
+    """The dotted keys of ``cfg`` (a composed configuration, DictConfig or plain; its Hydra
+    node inside it or given as ``hydra``) that nothing reads (``key_registry``), in order."""
+    return [name for name, _ in _unread_items(cfg, hydra)[0]]
+
+
+def _unread_items(cfg, hydra=None) -> tuple[list[tuple[str, object]], KeySet, dict]:
+    plain = _plain(cfg)
+    if hydra is not None:
+        plain["hydra"] = _plain(hydra)
+    reading = key_registry().reading(plain)
+    return list(_unread(plain, "", reading)), reading, plain
+
+
+def unread_reason(name: str, reading: KeySet | None = None) -> str:
+    """Why ``name`` is refused: nothing reads it, the closest key something reads (a name the
+    components use for it first, else difflib's), the keys its parent holds."""
+    registry = key_registry()
+    reading = reading if reading is not None else registry.task | registry.hydra
+    known = sorted({*reading.keys, *reading.nodes, *registry.switches})
+    parent, _, last = name.rpartition(".")
+    closest = None
+    alias = ALIASES.get(last)
+    if alias is not None and (f"{parent}.{alias}" if parent else alias) in known:
+        closest = f"{parent}.{alias}" if parent else alias
+    if closest is None:
+        match = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+        closest = match[0] if match else None
+    text = "no component, shorthand or setting reads this key"
+    others = [t for t, keys in registry.launchers.items() if name in keys.keys]
+    if others:
+        text += f" (a setting of the launcher {others[0]}, not of the one selected)"
+    elif closest is not None:
+        text += f" (closest known key: '{closest}')"
+    siblings = [k.rpartition(".")[2] for k in reading.keys if k.rpartition(".")[0] == parent]
+    siblings = siblings if parent else []
+    if siblings:
+        text += f"; {parent} holds: {', '.join(siblings)}"
+    return text
+
+
+def check_keys(cfg, hydra=None) -> None:
+    """Refuse (ConfigError naming the key, its value and the closest known key) the first key
+    of ``cfg`` that nothing reads (``unknown_keys``); before any work."""
+    found, reading, _ = _unread_items(cfg, hydra)
+    if found:
+        name, value = found[0]
+        raise ConfigError(name, value, unread_reason(name, reading))
+
+
 __all__ = [
     "CONFIG_PATH",
     "Components",
     "ConfigError",
     "JobSchema",
+    "KeyRegistry",
+    "check_keys",
     "build_components",
     "build_node",
     "compose_spec",
     "check_node",
     "check_spec",
+    "key_registry",
     "spec_from_config",
+    "unknown_keys",
+    "unread_reason",
 ]

@@ -64,7 +64,8 @@ BAD_INPUT = [
     (["scenario.name=square_crossing"], "scenario.name"),
     (["+simulator.human_model.boost=1"], "simulator.human_model.boost"),
     (["+predictor._target_=no_such_module.Predictor"], "predictor._target_"),
-    (["+foo=1", "++method._target_=icp_pipeline.sim.Bodies"], "method"),
+    (["+foo=1"], "config key 'foo'"),  # a key nothing reads
+    (["++method._target_=icp_pipeline.sim.Bodies"], "method"),
     # a crowd too dense to place: every case's scenario is drawn first
     (["humans=300", "++scenario.max_tries=50"], "scenario"),
     # the learned predictor's card against the configuration
