@@ -1,23 +1,32 @@
 """``python -m icp_pipeline.replay LOG [OUTPUT]``: an MCAP episode log as a rerun recording, an
 mp4 video or a PNG snapshot — headless except ``--spawn``.
 
-Outputs (one per call; default ``--save`` beside the log as ``<case>.rrd``):
+Outputs (one per call; default ``--save`` as ``<case>.rrd``):
 
   --save OUT.rrd          rerun recording (open it with ``rerun OUT.rrd``)
   --spawn                 show it in a new rerun viewer (needs a display)
   --video OUT.mp4         the whole episode as a video (``--fps``, default real time 1/dt)
   --png FRAME [--out P]   one frame (0-based, negative counts from the end) as a PNG
-                          (default ``<case>_frameNNNN.png`` beside the log)
+                          (default ``<case>_frameNNNN.png``)
+
+Default outputs go beside the log, except for a log in a job folder's ``logs/``: there a new
+file would be one the folder's manifest does not list (its next audit fails) or would replace
+a recording, so the output goes to the current directory, named after the job folder
+(``<job>_case_00000.rrd``), or beside the job folder when the current directory lies inside it.
 
 The whole log is read and checked before anything is written; outputs appear atomically (no
-partial file, no temporary left behind) and never replace the log itself. Exit code 2 for a
-bad argument or an unreadable log, with a message naming it.
+partial file) and never replace the log itself. A temporary that a killed replay left beside
+an output (``.<output>.<pid>-<hex>.tmp``, its process gone) is removed by the next replay
+writing that output. Exit code 2 for a bad argument or an unreadable log, with a message
+naming it.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import re
 import sys
 from pathlib import Path
 
@@ -58,6 +67,58 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def job_folder_of(log: Path) -> Path | None:
+    """The job folder whose ``logs/`` holds ``log``, or None."""
+    folder = Path(os.path.realpath(log)).parent
+    if folder.name != "logs":
+        return None
+    job = folder.parent
+    return job if any((job / n).is_file() for n in ("config.yaml", "manifest.json")) else None
+
+
+def default_output(log: Path, name: str) -> Path:
+    """Where the output ``name`` of ``log`` goes by default (module docstring): beside the log,
+    or for a log of a job folder, outside it — the current directory, or beside the job folder
+    when the current directory lies inside it — named ``<job>_<name>``."""
+    job = job_folder_of(log)
+    if job is None:
+        return log.with_name(name)
+    here = Path.cwd()
+    inside = here.resolve() == job or job in here.resolve().parents
+    return (job.parent if inside else here) / f"{job.name}_{name}"
+
+
+def remove_stale_temporaries(out: Path) -> list[Path]:
+    """Remove the temporaries a killed writer of ``out`` left beside it (``atomic_output``'s
+    ``.<name>.<pid>-<hex>.tmp`` whose process no longer exists on this machine); returns them."""
+    pattern = re.compile(rf"\.{re.escape(out.name)}\.(\d+)-[0-9a-f]{{8}}\.tmp")
+    removed = []
+    if not out.parent.is_dir():
+        return removed
+    for path in out.parent.iterdir():
+        match = pattern.fullmatch(path.name)
+        if match is None or _alive(int(match.group(1))):
+            continue
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            continue
+        removed.append(path)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):  # another user's process; or not a pid
+        return True
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)  # bad arguments: usage and exit code 2
@@ -70,11 +131,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.spawn or args.video is None and args.png is None:
             from icp_pipeline.record.rerun_log import replay
 
-            if args.save is not None:  # refuse a bad output before reading the log
-                check_output(
-                    args.save, option="--save", suffixes=(".rrd",), inputs=(log,), create=False
-                )
-            out = replay(log, save=args.save, spawn=args.spawn)
+            save = None
+            if not args.spawn:
+                save = args.save or default_output(log, log.with_suffix(".rrd").name)
+                # refuse a bad output before reading the log
+                check_output(save, option="--save", suffixes=(".rrd",), inputs=(log,), create=False)
+                remove_stale_temporaries(Path(save))
+            out = replay(log, save=save, spawn=args.spawn)
         elif args.video is not None:
             out = _video(log, args)
         else:
@@ -100,6 +163,7 @@ def _video(log: Path, args) -> Path:
     )
     episode = load_episode(log)
     check_output(out, option="--video", suffixes=(".mp4",), inputs=(log,))
+    remove_stale_temporaries(out)
     fps = args.fps if args.fps is not None else 1.0 / episode.dt
     with tqdm(
         total=len(episode.frames), desc=f"video {log.name}", unit="frame", disable=args.quiet
@@ -120,8 +184,12 @@ def _png(log: Path, args) -> Path:
             f"(0..{count - 1}, or -{count}..-1 from the end)"
         )
     k = args.png % count
-    out = Path(args.out) if args.out is not None else default_png_path(log, k)
+    if args.out is not None:
+        out = Path(args.out)
+    else:
+        out = default_output(log, default_png_path(log, k).name)
     check_output(out, option="--out", suffixes=(".png",), inputs=(log,))
+    remove_stale_temporaries(out)
     return write_png(episode, k, out)
 
 
