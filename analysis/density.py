@@ -9,15 +9,16 @@
 # ---
 
 # %% [markdown]
-# # Figure 3: coverage and navigation time against crowd density (PSE)
+# # Figure 3: navigation and coverage against crowd density (PSE)
 #
 # For every method configuration run with the PSE execution scheme at more than one crowd size
-# (and the ORCA robot, which has no execution scheme): the coverage rate CR and the navigation
-# time NT against the number of humans. Points are means over successful cases (n per point in
-# `density.csv`; the caption gives the range), error bars one standard deviation (ddof 0), as in
-# Table 1; lines of one crowd size are spread sideways so their error bars stay apart.
-# Configurations run at a single crowd size (Table 1's NI/CS variants) are left out: they have no
-# trend to show. The dashed line is the union-bound floor 1 − 5α of CR. ORCA has no CR.
+# (and the ORCA robot, which has no execution scheme): SR, CR, NT and ITR against the number of
+# humans, one panel per metric, one line per configuration with its 95 % interval as a band: the
+# Wilson score interval for SR (over all cases), the percentile bootstrap interval of the mean
+# for CR, NT and ITR (over successful cases, as Table 1; cases resampled, `N_BOOT` resamples
+# seeded with `BOOT_SEED`). n per point is in `density.csv`. The dotted line is CR's target
+# 1 − α. Configurations run at a single crowd size (Table 1's NI/CS variants) are left out:
+# they have no trend to show. ORCA has no CR (it predicts nothing); the legend says so.
 #
 # The paper's claims to check: OffCP has the lowest CR; ACP-W falls below 0.75 in several
 # 5-human cases; ICP's CR is high and stable for every crowd size.
@@ -25,107 +26,48 @@
 # %%
 from pathlib import Path
 
-import matplotlib.pyplot as plt
+import numpy as np
 
 from icp_pipeline.analysis import config_labels, load_runs, summarise
-from icp_pipeline.analysis.figures import add_caption
+from icp_pipeline.analysis import figures as F
 
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
-VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 ES = "pse"  # execution scheme shown (the paper's Figure 3 is PSE)
+N_BOOT, BOOT_SEED = 10_000, 0  # bootstrap of the means
 
 # %%
-runs = load_runs(RUNS, verify=VERIFY)
+runs = load_runs(RUNS)
 Path(OUT).mkdir(parents=True, exist_ok=True)
-stats = summarise(runs.cases)
-stats = stats[(stats["es"] == ES) | stats["es"].isna()].copy()  # ORCA has no scheme
+cases = runs.cases[(runs.cases["es"] == ES) | runs.cases["es"].isna()]  # ORCA has no scheme
+stats = summarise(cases)
+intervals = F.density_intervals(cases, np.random.default_rng(BOOT_SEED), N_BOOT)
 stats["line"] = config_labels(stats, exclude=("humans",))
 sizes = stats.groupby("line")["humans"].nunique()
 trend = sizes.index[sizes > 1]
-left_out = (
-    [line for line in dict.fromkeys(stats["line"]) if line not in set(trend)] if len(trend) else []
-)
+left_out = [line for line in dict.fromkeys(stats["line"]) if line not in set(trend)]
 if len(trend):
     stats = stats[stats["line"].isin(trend)]
-columns = [
-    "line",
-    "humans",
-    "n_cases",
-    "sr",
-    "cr_mean",
-    "cr_std",
-    "cr_count",
-    "nt_mean",
-    "nt_std",
-    "nt_count",
-]
+if left_out and len(trend):
+    print("left out (one crowd size only):", ", ".join(left_out))
+keys = ["method", "es", "ni", "cs", "humans", "job_hash"]
+bounds = [f"{m}_{s}" for m in F.DENSITY_METRICS for s in ("lo", "hi")]
+stats = stats.merge(intervals[[*keys, *bounds]], on=keys, how="left")
+columns = ["line", "humans", "n_cases", "sr", "sr_lo", "sr_hi"]
+for metric in ("cr", "nt", "itr"):
+    columns += [
+        f"{metric}_mean",
+        f"{metric}_lo",
+        f"{metric}_hi",
+        f"{metric}_std",
+        f"{metric}_count",
+    ]
 stats[columns].to_csv(Path(OUT) / "density.csv", index=False)
 stats[columns].round(3)
 
-
 # %%
-
-
-lines = list(dict.fromkeys(stats["line"]))
-colors = {line: f"C{k % 10}" for k, line in enumerate(lines)}  # same in both panels
-xs = sorted(stats["humans"].unique())
-spread = 0.25 * (min(b - a for a, b in zip(xs, xs[1:], strict=False)) if len(xs) > 1 else 1.0)
-fig, axes = plt.subplots(1, 2, figsize=(13, 4.6), layout="constrained")
-counts = []
-for ax, metric, name in zip(axes, ("cr", "nt"), ("CR", "NT (s)"), strict=True):
-    drawn = 0
-    for k, line in enumerate(lines):
-        group = stats[stats["line"] == line].sort_values("humans")
-        group = group.dropna(subset=[f"{metric}_mean"])
-        if group.empty:
-            continue
-        dodge = (k - (len(lines) - 1) / 2) * spread / max(len(lines) - 1, 1)
-        ax.errorbar(
-            group["humans"] + dodge,
-            group[f"{metric}_mean"],
-            yerr=group[f"{metric}_std"],
-            marker="o",
-            capsize=3,
-            color=colors[line],
-            label=line,
-        )
-        counts += list(group[f"{metric}_count"])
-        drawn += 1
-    ax.set_xlabel("number of humans")
-    ax.set_ylabel(f"{name}, mean over successful cases")
-    ax.set_xticks(xs)
-    ax.grid(alpha=0.3)
-    if not drawn:
-        ax.text(0.5, 0.5, f"no {name} defined", ha="center", va="center", transform=ax.transAxes)
-for alpha in sorted(stats["alpha"].dropna().unique()):
-    axes[0].axhline(1 - 5 * alpha, ls="--", c="grey", lw=1, label=f"1 − 5α = {1 - 5 * alpha:.2f}")
-handles, labels = axes[1].get_legend_handles_labels()
-extra = [
-    (h, lab)
-    for h, lab in zip(*axes[0].get_legend_handles_labels(), strict=True)
-    if lab not in labels
-]
-fig.legend(
-    [*handles, *(h for h, _ in extra)],
-    [*labels, *(lab for _, lab in extra)],
-    loc="outside right upper",
-    fontsize=8.5,
-)
-low, high = (int(min(counts)), int(max(counts))) if counts else (0, 0)
-n_text = f"n = {low}" if low == high else f"n = {low}–{high}"
-caption = (
-    f"CR and NT against the number of humans ({ES.upper()}). Points: mean over successful cases "
-    f"({n_text} per point); error bars ± 1 standard deviation; points of one crowd size "
-    "spread sideways."
-)
-if left_out:
-    caption += f" Left out (one crowd size only): {', '.join(left_out)}."
-elif len(xs) == 1:
-    caption += f" Only {xs[0]} humans ran: no trend to show."
-add_caption(fig, caption)
-out = Path(OUT) / "density.png"
-fig.savefig(out, dpi=120)
-plt.close(fig)
-print("wrote", out)
+fig, notes = F.density_figure(intervals, cases, es=ES)
+for note in notes:
+    print(note)
+print("wrote", F.save(fig, Path(OUT) / "density.png"))

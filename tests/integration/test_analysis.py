@@ -160,7 +160,7 @@ def test_per_case_says_which_pairs_are_missing(sweep, kernel_env, tmp_path):
     assert not (tmp_path / "table1.csv").exists()
     executed = nbformat.read(tmp_path / "per_case.ipynb", as_version=4)
     text = "".join(o.get("text", "") for c in executed.cells for o in c.get("outputs", []))
-    assert "PSE: no ACP-W job, row left out." in text
+    assert "PSE: no baseline job, row left out." in text
 
 
 def test_shards_of_one_configuration_are_merged(sweep, tmp_path):
