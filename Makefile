@@ -48,15 +48,24 @@ bench: $(STAMP)
 RESULTS_RUNS ?= runs/results
 WINDOWS = record=none launcher=joblib cases=100 predictor=transformer,cv simulator=orca,social_force \
 	hydra.sweep.dir=$(RESULTS_RUNS)/windows
+# The episode figure (docs/results/table1/episode.png): ICP and OffCP (Table 1 rows icp1,
+# offcp_pse) recorded with record=mcap on one case of the Table 1 runs, the one with the largest
+# paired ICP - OffCP difference in CR among the cases both completed (analysis/episode_case.py);
+# shard.count = cases and shard.index = that case run it alone, with the same scenario.
+EPISODE = table_row=icp1,offcp_pse humans=10 cases=100 shard.count=100 record=mcap progress=false \
+	name=episode hydra.sweep.dir=$(RESULTS_RUNS)/episode
 results: $(STAMP)
 	rm -rf $(RESULTS_RUNS) docs/results/table1 docs/results/density docs/results/claims docs/results/windows.* docs/results/PROVENANCE.md
 	nice $(PY) -m icp_pipeline -m experiment=table1 hydra.sweep.dir=$(RESULTS_RUNS)/table1
+	nice $(PY) -m icp_pipeline -m $(EPISODE) shard.index=$$($(PY) -m icp_pipeline.analysis.episode_case $(RESULTS_RUNS)/table1)
 	nice $(PY) -m icp_pipeline -m experiment=density hydra.sweep.dir=$(RESULTS_RUNS)/density
 	nice $(PY) -m icp_pipeline -m experiment=claims hydra.sweep.dir=$(RESULTS_RUNS)/claims
 	nice $(PY) -m icp_pipeline -m $(WINDOWS) seed=1 method=icp method.windows=simulated,matched,anchored,both
 	nice $(PY) -m icp_pipeline -m $(WINDOWS) seed=0 method=icp method.windows=simulated,matched
 	nice $(PY) -m icp_pipeline -m $(WINDOWS) seed=1 method=offcp method.windows=simulated,matched,both
 	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/table1 --out docs/results/table1 --only table1,per_case,runtime,coverage
+	$(PY) -m icp_pipeline.record.episode_figure $(RESULTS_RUNS)/episode/icp_*/logs/*.mcap $(RESULTS_RUNS)/episode/offcp_*/logs/*.mcap \
+		--out docs/results/table1/episode.png --note "$$($(PY) -m icp_pipeline.analysis.episode_case $(RESULTS_RUNS)/table1 --print note)"
 	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/density --out docs/results/density --only table1,density,runtime,coverage
 	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/claims --out docs/results/claims --only claims
 	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/windows --out docs/results --only windows
