@@ -273,7 +273,10 @@ class Confinement:
                     self._block(path, "not a file or folder (a FIFO, socket or device): not read")
 
     def _inside(self, path: Path) -> bool:
-        real = Path(os.path.realpath(path))
+        try:
+            real = Path(os.path.realpath(path))
+        except (OSError, ValueError):  # an embedded NUL, a name too long: not a file inside
+            return False
         return real == self.root or self.root in real.parents
 
     def _block(self, path: Path, why: str) -> None:
@@ -291,22 +294,39 @@ class Confinement:
             return True
         return not self._inside(self.root / pure)
 
+    def unusable(self, name: str) -> str | None:
+        """Why the system cannot even look ``name`` up in the folder (a name too long), or None
+        (a missing file is reported where it is expected)."""
+        try:
+            os.lstat(self.root / name)
+        except (FileNotFoundError, NotADirectoryError):
+            return None
+        except (OSError, ValueError) as err:
+            return err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        return None
+
     def readable(self, path: Path) -> bool:
         """Whether the audit may open ``path`` (under the folder as given)."""
         try:
             name = Path(path).relative_to(self.given).as_posix()
         except ValueError:
             return False
-        return not self._is_blocked(name) and not self.outside(name)
+        return not (self._is_blocked(name) or self.outside(name) or self.unusable(name))
 
     def listed(self, owner: str, names: Iterable[str]) -> bool:
-        """Check the names a file ``owner`` lists: each leading out is a mismatch line; True
-        when all may be read."""
+        """Check the names a file ``owner`` lists: each leading out of the folder (or that
+        cannot be looked up) is a mismatch line; True when all may be read."""
         ok = True
         for name in names:
+            shown = repr(name if len(name) <= 120 else f"{name[:80]}...{name[-20:]}")
             if self.outside(name):
                 self.report.problems.append(
-                    f"{owner}: lists {name!r}, a path outside the job folder (not read)"
+                    f"{owner}: lists {shown}, a path outside the job folder (not read)"
+                )
+                ok = False
+            elif self.unusable(name):
+                self.report.problems.append(
+                    f"{owner}: lists {shown}, not a usable path ({self.unusable(name)}; not read)"
                 )
                 ok = False
             elif self._is_blocked(name):

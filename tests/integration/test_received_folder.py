@@ -337,6 +337,24 @@ def test_paths_in_provenance_leading_out_of_the_folder_are_never_opened(received
     assert "Traceback" not in out + err
 
 
+def test_listed_names_the_system_cannot_look_up_are_mismatch_lines(received, capsys):
+    """A NUL byte or a name too long for the system, listed by a provenance record and the
+    manifest: mismatch lines, not an audit that stops."""
+    provenance = received / "provenance" / "00002.json"
+    record = json.loads(provenance.read_text())
+    record["artefacts"]["cases/\x00.parquet"] = "0" * 64
+    record["artefacts"]["a" * 5000] = "0" * 64
+    provenance.write_text(json.dumps(record))
+    manifest = json.loads((received / "manifest.json").read_text())
+    manifest["artefacts"]["b" * 5000] = "0" * 64
+    (received / "manifest.json").write_text(json.dumps(manifest))
+    status, out, err = audit(received, capsys=capsys)
+    assert status == 1, out + err
+    assert "provenance/00002.json: lists 'cases/\\x00.parquet', a path outside" in out, out
+    assert "provenance/00002.json: lists 'aaaa" in out and "not a usable path" in out, out
+    assert "manifest.json: lists 'bbbb" in out, out
+
+
 def test_symbolic_links_leading_out_of_the_folder_are_never_followed(received, capsys):
     outside = received.parent
     log, merged = FifoWatch(outside / "log_fifo"), FifoWatch(outside / "merged_fifo")
