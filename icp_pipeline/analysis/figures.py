@@ -751,7 +751,9 @@ def coverage_radii_figure(
             handles.append(style.absent(method, why))
     setting = f"NI={ni}, CS={cs}" if "icp" in shown or "aicp" in shown else ""
     if setting:
-        handles.append(plt.Line2D([], [], ls="none", label=f"ICP: {setting}"))
+        handles.append(
+            plt.Line2D([], [], ls="none", label=f"ICP: {setting}; no radii once the goal is near")
+        )
     style.legend(fig, handles, loc="outside lower center", ncols=min(len(handles), 4))
     return fig, notes
 
