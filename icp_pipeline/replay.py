@@ -8,6 +8,8 @@ Outputs (one per call; default ``--save`` as ``<case>.rrd``):
   --video OUT.mp4         the whole episode as a video (``--fps``, default real time 1/dt)
   --png FRAME [--out P]   one frame (0-based, negative counts from the end) as a PNG
                           (default ``<case>_frameNNNN.png``)
+  --figure [--out P]      the episode at a glance as a PNG: paths, predictions and radii at
+                          four instants, the outcome (default ``<case>_figure.png``)
 
 Default outputs go beside the log, except for a log in a job folder's ``logs/``: there a new
 file would be one the folder's manifest does not list (its next audit fails) or would replace
@@ -59,7 +61,10 @@ def parser() -> argparse.ArgumentParser:
     target.add_argument(
         "--png", metavar="FRAME", type=int, help="write frame FRAME (0-based, -1 = last) as PNG"
     )
-    p.add_argument("--out", metavar="OUT.png", help="with --png: the PNG file")
+    target.add_argument(
+        "--figure", action="store_true", help="write the episode at a glance as PNG"
+    )
+    p.add_argument("--out", metavar="OUT.png", help="with --png or --figure: the PNG file")
     p.add_argument(
         "--fps", type=_positive_float, help="with --video: frames per second (default 1/dt)"
     )
@@ -122,13 +127,13 @@ def _alive(pid: int) -> bool:
 def main(argv: list[str] | None = None) -> int:
     p = parser()
     args = p.parse_args(argv)  # bad arguments: usage and exit code 2
-    if args.out is not None and args.png is None:
-        p.error("--out: only with --png FRAME")
+    if args.out is not None and args.png is None and not args.figure:
+        p.error("--out: only with --png FRAME or --figure")
     if args.fps is not None and args.video is None:
         p.error("--fps: only with --video")
     log = Path(args.log)
     try:
-        if args.spawn or args.video is None and args.png is None:
+        if args.spawn or args.video is None and args.png is None and not args.figure:
             from icp_pipeline.record.rerun_log import replay
 
             save = None
@@ -140,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             out = replay(log, save=save, spawn=args.spawn)
         elif args.video is not None:
             out = _video(log, args)
+        elif args.figure:
+            out = _figure(log, args)
         else:
             out = _png(log, args)
     except (McapLogError, OutputError) as err:
@@ -191,6 +198,18 @@ def _png(log: Path, args) -> Path:
     check_output(out, option="--out", suffixes=(".png",), inputs=(log,))
     remove_stale_temporaries(out)
     return write_png(episode, k, out)
+
+
+def _figure(log: Path, args) -> Path:
+    from icp_pipeline.record.episode_figure import default_figure_path, write_episode_figure
+
+    if args.out is not None:
+        out = Path(args.out)
+    else:
+        out = default_output(log, default_figure_path(log).name)
+    check_output(out, option="--out", suffixes=(".png",), inputs=(log,), create=False)
+    remove_stale_temporaries(out)
+    return write_episode_figure([log], out)
 
 
 if __name__ == "__main__":

@@ -1,9 +1,12 @@
 """The figures of docs/results, rendered on a small folder and checked as a reviewer would:
 every axis has data, one series per method of the folder (a method the figure cannot show is
 named in its legend with the reason), a unit on every axis label, no font below 8 pt, one- or
-two-column widths. Also the episode figure from the committed MCAP logs and its command."""
+two-column widths. Also the episode figure from the committed MCAP logs, through its own command
+and the replay's ``--figure``."""
 
 import re
+import subprocess
+import sys
 
 import matplotlib
 
@@ -275,3 +278,23 @@ def test_episode_figure_side_by_side(tmp_path):
     out = tmp_path / "side.png"
     assert figure_main([*map(str, LOGS), "--out", str(out), "--note", "how it was chosen"]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_replay_draws_the_episode_figure(tmp_path):
+    def replay(*args):
+        return subprocess.run(
+            [sys.executable, "-m", "icp_pipeline.replay", *map(str, args)],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+
+    out = tmp_path / "one.png"
+    done = replay(LOGS[0], "--figure", "--out", out)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == str(out) and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    refused = replay(LOGS[0], "--figure", "--png", "0")  # one output per call
+    assert refused.returncode == 2 and "not allowed with argument" in refused.stderr
+    refused = replay(LOGS[0], "--figure", "--out", tmp_path / "one.jpg")
+    assert refused.returncode == 2 and "--out" in refused.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["one.png"]
