@@ -22,7 +22,7 @@ from matplotlib.lines import Line2D
 ONE_COLUMN = 3.5  # in
 TWO_COLUMNS = 7.0  # in
 FONT_SIZE = 8.0  # pt: the smallest font of any figure
-DPI = 300  # of the saved PNGs (a 7 in figure is 2100 px wide)
+DPI = 200  # of the saved PNGs (a 7 in figure is 1400 px wide)
 
 OKABE_ITO = {
     "black": "#000000",
