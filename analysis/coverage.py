@@ -39,13 +39,14 @@ from icp_pipeline.analysis import figures as F
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 ICP_NI, ICP_CS = 3, 8  # reference configuration (bands; radii)
 TAUS = [1, 5]  # prediction steps whose radii are drawn
 MIN_SHARE = 0.5  # an instant is drawn while at least this share of the cases plans at it
 N_BOOT, BOOT_SEED = 10_000, 0  # bootstrap of the mean coverage
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 Path(OUT).mkdir(parents=True, exist_ok=True)
 cases = runs.cases
 dt = F.time_step(runs.jobs, cases)

@@ -34,11 +34,12 @@ from icp_pipeline.analysis import figures as F
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 ES = "pse"  # execution scheme shown (the paper's Figure 3 is PSE)
 N_BOOT, BOOT_SEED = 10_000, 0  # bootstrap of the means
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 Path(OUT).mkdir(parents=True, exist_ok=True)
 cases = runs.cases[(runs.cases["es"] == ES) | runs.cases["es"].isna()]  # ORCA has no scheme
 stats = summarise(cases)

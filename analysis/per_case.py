@@ -33,12 +33,13 @@ from icp_pipeline.analysis import load_runs
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 ICP_NI, ICP_CS = 3, 8  # ICP configuration shown (the first in paper order if absent)
 N_BOOT, BOOT_SEED = 10_000, 0  # bootstrap of the mean differences
 SHARE = 0.02  # share of the differences beyond each end of the x axis (drawn on the edge)
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 Path(OUT).mkdir(parents=True, exist_ok=True)
 fig, notes = F.per_case_figure(
     runs.cases,

@@ -40,10 +40,11 @@ from icp_pipeline.analysis import figures as F
 # %% tags=["parameters"]
 RUNS = ["runs"]  # job folders, or folders searched for job folders
 OUT = "runs/analysis"  # output folder
+VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, "warn": say it)
 N_BOOT, BOOT_SEED = 10_000, 0  # bootstrap of the mean total per planning step
 
 # %%
-runs = load_runs(RUNS)
+runs = load_runs(RUNS, verify=VERIFY)
 Path(OUT).mkdir(parents=True, exist_ok=True)
 steps = runs.steps()
 first = steps.sort_values(["case", "t"]).groupby("job").head(1).index  # start-up step per job
