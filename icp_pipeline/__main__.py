@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import atexit
 import gc
+import os
 import re
 import sys
+import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -277,20 +279,30 @@ def hoist_multirun_flag(argv: list[str]) -> list[str]:
 OUTPUT_DIR_KEYS = ("hydra.run.dir", "hydra.sweep.dir")
 
 
+def _writable(folder: Path) -> bool:
+    """Whether a folder can be made in the existing ``folder``, by trying (a temporary one,
+    removed at once): permissions do not stop root, and some file systems (/proc, a read-only
+    mount) refuse whatever the permissions say."""
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".icp_pipeline_probe_", dir=folder))
+    except OSError:
+        return False
+    return True
+
+
 def check_output_dirs(argv: list[str]) -> None:
     """Refuse (exit 2) an override of ``OUTPUT_DIR_KEYS`` naming a path that is, or lies
-    under, something other than a folder: Hydra would stop with a traceback creating it."""
+    under, something other than a folder, or whose nearest existing folder cannot be written:
+    Hydra would stop with a traceback creating it."""
     for arg in argv[1:]:
         key, sep, value = arg.partition("=")
         if sep and key.lstrip("+~") in OUTPUT_DIR_KEYS and value:
-            path = Path(value).expanduser()
-            blocking = next(
-                (p for p in (path, *path.parents) if p.exists() and not p.is_dir()), None
-            )
-            if blocking is not None:
-                refuse(
-                    ConfigError(key.lstrip("+~"), value, f"must be a folder, {blocking} is a file")
-                )
+            key, path = key.lstrip("+~"), Path(value).expanduser().absolute()
+            existing = next(p for p in (path, *path.parents) if p.exists())
+            if not existing.is_dir():
+                refuse(ConfigError(key, value, f"must be a folder, {existing} is a file"))
+            if not _writable(existing):
+                refuse(ConfigError(key, value, f"cannot be created: {existing} is not writable"))
 
 
 def cli() -> None:

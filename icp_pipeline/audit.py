@@ -82,6 +82,7 @@ from icp_pipeline.record.manifest import (
     aggregate,
     artefacts,
     file_sha256,
+    manifest_problems,
     running_provenance,
     version_differences,
 )
@@ -477,6 +478,8 @@ def check_manifest(
         report.problems.append(
             f"{path}: its provenance summary differs from the per-case records in provenance/"
         )
+    # its own consistency: the cases and seeds it lists are the folder's finished ones
+    report.problems.extend(manifest_problems(folder, manifest, finished))
 
 
 def check_cases(

@@ -110,6 +110,17 @@ def test_an_output_folder_that_is_a_file_is_refused_naming_the_key(tmp_path, key
     assert blocking.read_text() == "keep me"
 
 
+@pytest.mark.parametrize("key", ["hydra.run.dir", "hydra.sweep.dir"])
+def test_an_output_folder_that_cannot_be_written_is_refused_naming_the_key(key):
+    """Under a read-only file system (/proc: root's permissions do not help there): exit 2
+    naming the key and the folder, no traceback."""
+    out = cli(*FAST, f"{key}=/proc/icp_pipeline_job", *(["-m", "humans=3"] if "sweep" in key
+                                                         else []))  # fmt: skip
+    assert out.returncode == 2, out.stderr
+    assert key in out.stderr and "/proc is not writable" in out.stderr, out.stderr
+    assert "Traceback" not in out.stderr + out.stdout
+
+
 @pytest.mark.parametrize("launcher", ["basic", "joblib", "submitit_local"])
 def test_a_sweep_with_one_bad_point_computes_nothing(tmp_path, launcher):
     """Whichever launcher runs the jobs (the joblib launcher's pool checks the points), a bad

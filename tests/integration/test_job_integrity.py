@@ -269,3 +269,9 @@ def test_lowering_cases_keeps_the_manifest_describing_the_folder(tmp_path, capsy
     assert all(p.startswith(str(folder.manifest)) for p in forged(lambda m: m.update(cases=[])))
     status, text = audit(job_dir, capsys, "--cases", 2)
     assert status == 0, text
+    # the audit checks the manifest's own consistency (the manifest is not among its artefacts)
+    edited = json.loads(json.dumps(manifest))
+    edited["case_seeds"].pop("5")
+    (job_dir / "manifest.json").write_text(json.dumps(edited))
+    status, text = audit(job_dir, capsys, "--cases", 2)
+    assert status == 1 and "case_seeds" in text, text
