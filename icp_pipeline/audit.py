@@ -77,6 +77,8 @@ from icp_pipeline import numerics, trust
 from icp_pipeline.instantiate import ConfigError, build_components
 from icp_pipeline.job import JobSpec
 from icp_pipeline.jobdir import TABLES, JobFolder, JobFolderError, expected_logs, read_parquet
+from icp_pipeline.limits import DEFAULTS as LIMITS
+from icp_pipeline.limits import check_limits
 from icp_pipeline.pipeline import run_case
 from icp_pipeline.record.manifest import (
     aggregate,
@@ -390,6 +392,12 @@ def load_spec(folder: JobFolder, guard: Confinement, policy: trust.TargetPolicy)
         raise AuditInputError(
             f"JOB: {folder.root} is not a job folder of icp_pipeline (no config.yaml)"
         )
+    try:  # this machine's bounds, not the ones a received config.yaml may have raised
+        check_limits({**spec.config, "limits": dict(LIMITS)})
+    except ConfigError as err:
+        raise AuditInputError(
+            f"{config}: {err} (the audit applies this machine's default limits, not the folder's)"
+        ) from None
     return spec
 
 

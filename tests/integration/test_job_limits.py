@@ -9,7 +9,7 @@ import pytest
 
 from icp_pipeline.instantiate import ConfigError, check_spec
 
-from ..conftest import compose_spec
+from ..conftest import REPO_ROOT, compose_spec
 
 FAST = ["predictor=cv", "humans=3", "ni=1", "cs=2", "cases=1", "progress=false", "record=none"]
 
@@ -109,3 +109,22 @@ def test_a_plain_name_stays_under_runs(tmp_path):
     assert out.returncode == 0, out.stderr
     assert [p.parent.parent.relative_to(tmp_path).as_posix()
             for p in tmp_path.rglob("cases.parquet")] == ["runs/my.study-2"]  # fmt: skip
+
+
+def test_the_audit_applies_this_machines_limits_not_the_folders(tmp_path):
+    """A received config.yaml that raised limits.max_steps with an episode of 4e9 steps is
+    refused (exit 2, naming the key and the limit) before anything is built."""
+    import shutil
+
+    import yaml
+
+    reference = next((REPO_ROOT / "tests" / "reference_runs").glob("offcp_*"))
+    job = shutil.copytree(reference, tmp_path / "received")
+    config = yaml.safe_load((job / "config.yaml").read_text())
+    config["limits"] = {"max_steps": 10**13, "max_memory": 0.25, "max_calibration_episodes": 256}
+    config["simulator"]["limits"]["time_limit"] = 1e9
+    (job / "config.yaml").write_text(yaml.safe_dump(config))
+    out = subprocess.run([sys.executable, "-m", "icp_pipeline.audit", str(job)],
+                         capture_output=True, text=True, timeout=300)  # fmt: skip
+    assert out.returncode == 2, out.stdout + out.stderr
+    assert "simulator.limits.time_limit" in out.stderr and "limits.max_steps = 10000" in out.stderr
