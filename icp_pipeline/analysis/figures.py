@@ -754,7 +754,7 @@ def coverage_radii_figure(
         handles.append(
             plt.Line2D([], [], ls="none", label=f"ICP: {setting}; no radii once the goal is near")
         )
-    style.legend(fig, handles, loc="outside lower center", ncols=min(len(handles), 4))
+    style.legend(fig, handles, loc="outside lower center", ncols=min(len(handles), 3))
     return fig, notes
 
 
