@@ -8,6 +8,13 @@ probability 1 − α, which the planned robot body kept out of; paler further ah
 force (red). A side panel holds the legend and the frame's numbers. The forecast shown is the
 latest one computed (PSE replans every few frames and follows the plan made from it).
 
+The PNG snapshot is a figure for a paper (``analysis/style.py``): 7 in wide, no font below 8 pt,
+the axes fitted to that frame (robot path so far, humans, forecast with its circles, plan, goal)
+instead of the whole episode's arena; the predicted tracks are thin lines with a marker per
+prediction step, the conformal circle is drawn at the last step τ = T_pred only, and a frame whose
+forecast carries no radii says so and why (from what the log records). The video keeps the whole
+arena (fixed axes from frame to frame).
+
 The mp4 (H.264, yuv420p) is encoded by the ffmpeg binary that imageio-ffmpeg ships.
 """
 
@@ -25,11 +32,14 @@ from matplotlib import patheffects  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Circle, FancyArrow  # noqa: E402
 
-from icp_pipeline.record.episode import EpisodeLog  # noqa: E402
+from icp_pipeline.analysis import style  # noqa: E402
+from icp_pipeline.record.episode import EpisodeLog, Frame  # noqa: E402
 from icp_pipeline.record.files import atomic_output  # noqa: E402
 
 WIDTH, HEIGHT, VIDEO_DPI = 1280, 800, 100  # px; multiples of 16 (H.264 macro blocks)
-PNG_DPI = 150
+PNG_DPI = style.DPI
+SNAPSHOT_SIZE = (style.TWO_COLUMNS, 4.4)  # in: the PNG snapshot, a two-column figure
+FRAME_MARGIN = 0.4  # m around what a snapshot shows
 HUMAN_TRAIL = 8  # frames of trail behind each human
 ROBOT, ROBOT_EDGE = "#f28e2b", "#b35806"
 HUMAN, HUMAN_EDGE = "#a6c8ec", "#1f5fa8"
@@ -52,15 +62,70 @@ def scene_bounds(episode: EpisodeLog, margin: float = 0.6) -> tuple[float, float
     return centre[0] - half, centre[0] + half, centre[1] - half, centre[1] + half
 
 
-class EpisodeFigure:
-    """A reusable figure drawing frame ``k`` of ``episode`` (``draw(k)``)."""
+def frame_bounds(
+    episode: EpisodeLog, k: int, margin: float = FRAME_MARGIN
+) -> tuple[float, float, float, float]:
+    """(x0, x1, y0, y1) around what frame position ``k`` shows: the robot's path so far (bodies),
+    the humans' bodies, the goal, the forecast in force (its predicted points with their conformal
+    circle r + human radius) and the plan, plus ``margin`` m."""
+    frame, hr = episode.frames[k], episode.human_radius
+    robot_path = np.array([f.robot for f in episode.frames[: k + 1]])
+    parts = [(robot_path, episode.robot_radius), (frame.goal[None], 0.3)]
+    if frame.humans.size:
+        parts.append((frame.humans, hr))
+    forecast = episode.forecast_at(k)
+    if forecast is not None:
+        made = forecast[1]
+        radii = made.radii[np.isfinite(made.radii)] if made.radii is not None else np.zeros(0)
+        parts.append((made.predictions.reshape(-1, 2), hr + (radii.max() if radii.size else 0.0)))
+    if frame.plan is not None:
+        parts.append((frame.plan, 0.0))
+    lo = np.min([(xy - pad).min(axis=0) for xy, pad in parts], axis=0) - margin
+    hi = np.max([(xy + pad).max(axis=0) for xy, pad in parts], axis=0) + margin
+    return lo[0], hi[0], lo[1], hi[1]
 
-    def __init__(self, episode: EpisodeLog) -> None:
+
+def no_radii_reason(episode: EpisodeLog, k: int) -> str | None:
+    """Why frame position ``k`` shows no conformal radii, from what the log records (None when
+    its forecast in force has radii)."""
+    forecast = episode.forecast_at(k)
+    if forecast is None:
+        if all(f.predictions is None for f in episode.frames):
+            return "the method makes no predictions"
+        return "no forecast made yet"
+    j, made = forecast
+    if made.radii is not None and np.isfinite(made.radii).any():
+        return None
+    when = f"forecast of frame {made.index} ({made.time:g} s)"
+    if made.radii is not None:
+        return f"{when}: every radius infinite"
+    if all(f.radii is None for f in episode.frames):
+        return "the method computes none"
+    timings = made.decision.get("timings", {})
+    if "simulate" in timings and "quantile" not in timings:
+        return f"{when}: calibration rollouts filled no window (goal too near)"
+    return f"{when} has none"
+
+
+class EpisodeFigure:
+    """A reusable figure drawing frame ``k`` of ``episode`` (``draw(k)``): the video's frame, or
+    with ``snapshot`` the PNG figure (7 in wide, axes fitted to the frame)."""
+
+    def __init__(self, episode: EpisodeLog, snapshot: bool = False) -> None:
         self.episode = episode
-        self.fig = plt.figure(figsize=(WIDTH / VIDEO_DPI, HEIGHT / VIDEO_DPI), dpi=VIDEO_DPI)
-        # Fixed axes positions: every frame has the same size and layout.
-        self.ax = self.fig.add_axes((0.055, 0.075, 0.58, 0.85))
-        self.side = self.fig.add_axes((0.66, 0.04, 0.33, 0.92))
+        self.snapshot = snapshot
+        if snapshot:
+            self.fig = plt.figure(figsize=SNAPSHOT_SIZE, dpi=VIDEO_DPI)
+            self.ax = self.fig.add_axes((0.075, 0.1, 0.5, 0.82))
+            self.side = self.fig.add_axes((0.6, 0.02, 0.39, 0.96))
+            f = style.FONT_SIZE
+            self.font = {"title": f + 1, "text": f, "small": f, "label": f, "goal": 12, "body": 6}
+        else:
+            self.fig = plt.figure(figsize=(WIDTH / VIDEO_DPI, HEIGHT / VIDEO_DPI), dpi=VIDEO_DPI)
+            # Fixed axes positions: every frame has the same size and layout.
+            self.ax = self.fig.add_axes((0.055, 0.075, 0.58, 0.85))
+            self.side = self.fig.add_axes((0.66, 0.04, 0.33, 0.92))
+            self.font = {"title": 11, "text": 9, "small": 7, "label": 8, "goal": 18, "body": 11}
         self.bounds = scene_bounds(episode)
         self.t_pred = next(
             (f.predictions.shape[1] for f in episode.frames if f.predictions is not None), 0
@@ -74,23 +139,32 @@ class EpisodeFigure:
         episode, ax = self.episode, self.ax
         frame = episode.frames[k]
         ax.cla()
-        x0, x1, y0, y1 = self.bounds
+        x0, x1, y0, y1 = frame_bounds(episode, k) if self.snapshot else self.bounds
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
-        ax.set_aspect("equal")
+        ax.set_aspect("equal", adjustable="box")
+        ax.tick_params(labelsize=self.font["label"])
         ax.set_xlabel("x (m)")
         ax.set_ylabel("y (m)")
         ax.grid(alpha=0.25, lw=0.6)
         ax.set_axisbelow(True)
         self._draw_trails(k)
-        ax.plot(*frame.goal, marker="*", ms=18, color=GOAL, mec="white", mew=0.8, zorder=3)
+        ax.plot(
+            *frame.goal,
+            marker="*",
+            ms=self.font["goal"],
+            color=GOAL,
+            mec="white",
+            mew=0.8,
+            zorder=6.5,
+        )
         ax.annotate(
             "goal",
             frame.goal,
             xytext=(0, 11),
             textcoords="offset points",
             ha="center",
-            fontsize=9,
+            fontsize=self.font["text"],
             color=GOAL,
             zorder=3,
         )
@@ -110,7 +184,7 @@ class EpisodeFigure:
                 str(hid),
                 ha="center",
                 va="center",
-                fontsize=8,
+                fontsize=self.font["label"],
                 zorder=8,
                 color="#0b2e59",
                 fontweight="bold",
@@ -135,7 +209,9 @@ class EpisodeFigure:
             )
         title = f"{episode.name}   frame {frame.index} of {len(episode.frames) - 1}"
         title += f"   t = {frame.time:.2f} s"
-        ax.set_title(title, fontsize=11, loc="left")
+        if no_radii_reason(episode, k) is not None:
+            title += "   (no radii)"
+        ax.set_title(title, fontsize=self.font["title"], loc="left")
         self._draw_side(k, forecast)
 
     def _draw_trails(self, k: int) -> None:
@@ -153,10 +229,13 @@ class EpisodeFigure:
             first = kept[0] if kept.size and np.all(np.diff(kept) == 1) else len(window) - 1
             ax.plot(*positions[first:, i].T, color=HUMAN_EDGE, lw=1.0, alpha=0.35, zorder=4)
 
-    def _draw_forecast(self, frame) -> None:
+    def _draw_forecast(self, frame: Frame) -> None:
         ax, hr = self.ax, self.episode.human_radius
         predicted = frame.predictions  # (N, T_pred, 2)
         t_pred = predicted.shape[1]
+        if self.snapshot:
+            self._draw_forecast_thin(frame)
+            return
         if frame.radii is not None:
             for tau in range(t_pred, 0, -1):  # nearer steps drawn on top
                 radius = frame.radii[tau - 1]
@@ -180,6 +259,23 @@ class EpisodeFigure:
         for track in tracks:  # above the bodies: a short track would hide under them
             ax.plot(*track.T, color=PREDICTION, lw=1.2, alpha=0.9, zorder=7.5)
         ax.plot(*predicted.reshape(-1, 2).T, "o", color=PREDICTION, ms=2.5, zorder=7.5)
+
+    def _draw_forecast_thin(self, frame: Frame) -> None:
+        """The snapshot's forecast: thin tracks with a marker per step, one unfilled thin circle
+        r_T + human radius at the last step τ = T_pred."""
+        ax, hr = self.ax, self.episode.human_radius
+        predicted = frame.predictions
+        t_pred = predicted.shape[1]
+        radius = frame.radii[-1] if frame.radii is not None else np.nan
+        if np.isfinite(radius):
+            for centre in predicted[:, -1]:
+                circle = Circle(centre, radius + hr, fill=False, ec=PREDICTION, lw=0.7, zorder=5)
+                ax.add_patch(circle).set_gid(f"conformal tau={t_pred}")
+        tracks = np.concatenate([frame.humans[:, None], predicted], axis=1)
+        for track in tracks:
+            ax.plot(*track.T, color=PREDICTION, lw=0.7, zorder=7.5)
+        ax.plot(*predicted.reshape(-1, 2).T, "o", color=PREDICTION, ms=1.8, mew=0, zorder=7.5)
+        ax.plot(*predicted[:, -1].T, "o", mfc="white", mec=PREDICTION, ms=3, mew=0.7, zorder=7.6)
 
     def _draw_side(self, k: int, forecast) -> None:
         side, episode = self.side, self.episode
@@ -213,7 +309,41 @@ class EpisodeFigure:
             ),
             Line2D([], [], color=PREDICTION, marker="o", ms=3, label="predicted track"),
         ]
-        if self.t_pred:
+        dt, t_pred = self.episode.dt, self.t_pred
+        reason = no_radii_reason(episode, k)
+        if self.snapshot:
+            body = self.font["body"]
+            for handle in handles:
+                if handle.get_marker() == "o" and handle.get_markersize() == 11:
+                    handle.set_markersize(body)
+            handles[-1] = Line2D(
+                [],
+                [],
+                color=PREDICTION,
+                lw=0.7,
+                marker="o",
+                ms=1.8,
+                label=f"predicted track, a dot every {dt:g} s\n"
+                f"(τ = 1..{t_pred}), ○ at τ = {t_pred}: +{t_pred * dt:g} s",
+            )
+            handles.append(
+                Line2D(
+                    [],
+                    [],
+                    color=PREDICTION,
+                    lw=0.7,
+                    marker="o",
+                    ms=9,
+                    mfc="none",
+                    ls="",
+                    label=f"conformal circle at +{t_pred * dt:g} s:\nr_{t_pred} + human radius",
+                )
+            )
+            if reason is not None:
+                handles.append(
+                    Line2D([], [], ls="", label="no radii at this frame:\n" + _wrap(reason, 34))
+                )
+        elif self.t_pred:
             for tau in (1, self.t_pred):
                 handles.append(
                     Line2D(
@@ -225,14 +355,22 @@ class EpisodeFigure:
                     )
                 )
         handles.append(Line2D([], [], color=PLAN, marker=".", label="plan in force"))
-        side.legend(handles=handles, loc="upper left", fontsize=9, frameon=False, borderaxespad=0.0)
+        side.legend(
+            handles=handles,
+            loc="upper left",
+            fontsize=self.font["text"],
+            frameon=False,
+            borderaxespad=0.0,
+        )
         side.text(
             0.0,
-            0.66,
-            "\n".join(self._info_lines(k, forecast)),
+            0.3 if self.snapshot else 0.66,
+            "\n".join(
+                _wrap(line, 40) if self.snapshot else line for line in self._info_lines(k, forecast)
+            ),
             va="top",
             ha="left",
-            fontsize=9,
+            fontsize=self.font["text"],
             family="monospace",
             transform=side.transAxes,
         )
@@ -241,7 +379,7 @@ class EpisodeFigure:
                 0.0,
                 0.0,
                 self.title,
-                fontsize=7,
+                fontsize=self.font["small"],
                 color="grey",
                 va="bottom",
                 transform=side.transAxes,
@@ -315,7 +453,7 @@ class EpisodeFigure:
 
 def write_png(episode: EpisodeLog, k: int, out: Path) -> Path:
     """Frame position ``k`` of ``episode`` as a PNG at ``out`` (written atomically)."""
-    figure = EpisodeFigure(episode)
+    figure = EpisodeFigure(episode, snapshot=True)
     try:
         figure.draw(k)
         with atomic_output(out) as tmp:
@@ -361,6 +499,12 @@ def write_video(
     finally:
         figure.close()
     return out
+
+
+def _wrap(text: str, width: int) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.wrap(text, width))
 
 
 def default_png_path(log: Path, k: int) -> Path:

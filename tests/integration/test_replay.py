@@ -4,19 +4,22 @@ refusal of bad arguments and damaged logs (exit code 2, message naming it, nothi
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import imageio_ffmpeg
+import numpy as np
 import pytest
 from mcap.writer import CompressionType
 
 from icp_pipeline.record import McapRecorder, load_episode
-from icp_pipeline.record.video import HEIGHT, PNG_DPI, VIDEO_DPI, WIDTH
+from icp_pipeline.record.video import HEIGHT, PNG_DPI, SNAPSHOT_SIZE, WIDTH
 from icp_pipeline.replay import main as replay_main
 
 from .recorded import DT, planner, record
 from .test_record import rewrite
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+REFERENCE_RUNS = Path(__file__).resolve().parents[1] / "reference_runs"
 
 
 @pytest.fixture(scope="module")
@@ -72,7 +75,7 @@ def test_png_snapshot_of_one_frame(log, tmp_path):
     result, path = log
     out = tmp_path / "f.png"
     assert replay_main([str(path), "--png", "3", "--out", str(out), "--quiet"]) == 0
-    assert png_size(out) == (WIDTH * PNG_DPI // VIDEO_DPI, HEIGHT * PNG_DPI // VIDEO_DPI)
+    assert png_size(out) == tuple(round(s * PNG_DPI) for s in SNAPSHOT_SIZE)  # 7 in wide
     copy = tmp_path / "case_00009.mcap"
     copy.write_bytes(path.read_bytes())
     last = len(result.decisions) - 1
@@ -188,3 +191,58 @@ def test_missing_log_is_named(tmp_path, capsys):
     assert replay_main([str(not_json), "--png", "0"]) == 2
     assert str(not_json) in capsys.readouterr().err
     assert files(tmp_path) == ["meta.mcap"]
+
+
+def test_png_snapshot_is_fitted_to_the_frame_with_thin_circles_or_why_none(tmp_path):
+    """The snapshot of a reference ICP episode: axes fitted to what the frame shows (not the
+    arena), the conformal radii as unfilled circles where the frame has radii, and where it has
+    none the legend or title says so."""
+    from matplotlib.patches import Circle
+
+    from icp_pipeline.record import video
+
+    (source,) = sorted((REFERENCE_RUNS).glob("icp_*/logs/case_00000.mcap"))
+    path = tmp_path / "case_00000.mcap"
+    path.write_bytes(source.read_bytes())
+    episode = load_episode(path)
+    hr = episode.human_radius
+
+    def has_radii(k):
+        forecast = episode.forecast_at(k)
+        return forecast is not None and forecast[1].radii is not None
+
+    with_radii = max(k for k in range(len(episode.frames)) if has_radii(k))
+    without = len(episode.frames) - 1
+    assert not has_radii(without)  # ICP near its goal plans without radii
+    for k in (with_radii, without):
+        out = tmp_path / f"f{k}.png"
+        assert replay_main([str(path), "--png", str(k), "--out", str(out), "--quiet"]) == 0
+        assert png_size(out) == tuple(round(s * PNG_DPI) for s in SNAPSHOT_SIZE)
+        figure = video.EpisodeFigure(episode, snapshot=True)
+        try:
+            figure.draw(k)
+            figure.fig.canvas.draw()
+            ax, frame = figure.ax, episode.frames[k]
+            _, made = episode.forecast_at(k)
+            radius = made.radii[-1] if made.radii is not None else 0.0
+            shown = [np.array([f.robot for f in episode.frames[: k + 1]]), frame.humans,
+                     made.predictions.reshape(-1, 2), frame.goal[None]]  # fmt: skip
+            xy = np.concatenate(shown)
+            pad = radius + hr + 1.0  # the circles and a margin
+            (x0, y0), (x1, y1) = xy.min(axis=0) - pad, xy.max(axis=0) + pad
+            (a0, a1), (b0, b1) = ax.get_xlim(), ax.get_ylim()
+            assert x0 <= a0 and a1 <= x1 and y0 <= b0 and b1 <= y1, (ax.get_xlim(), ax.get_ylim())
+            ax0, ax1, ay0, ay1 = video.scene_bounds(episode)
+            assert (a1 - a0) * (b1 - b0) < 0.8 * (ax1 - ax0) * (ay1 - ay0)  # not the arena
+            circles = [p for p in ax.patches if isinstance(p, Circle) and not p.get_fill()]
+            texts = [ax.get_title(loc="left")]
+            texts += [t.get_text() for t in figure.side.get_legend().get_texts()]
+            said = any("no radii at this frame" in t for t in texts)
+            if k == with_radii:
+                assert len(circles) == len(frame.humans) and not said
+                assert all(c.get_radius() == pytest.approx(radius + hr) for c in circles)
+                assert all(c.get_linewidth() <= 1.0 for c in circles)
+            else:
+                assert circles == [] and said, texts
+        finally:
+            figure.close()
