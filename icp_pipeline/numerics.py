@@ -33,6 +33,7 @@ from __future__ import annotations
 import os
 import platform
 import sys
+from pathlib import Path
 
 # Set before numpy, scipy and numba are imported (each reads its variable once, at import).
 PINNED_ENV = {
@@ -100,14 +101,21 @@ def _numpy_targets() -> list[str]:
 
 
 def _blas() -> list[dict]:
-    """The loaded BLAS libraries (numpy's and scipy's) with kernel set and threads."""
-    import numpy  # noqa: F401  (loads numpy's OpenBLAS)
-    import scipy.linalg  # noqa: F401  (loads scipy's)
+    """numpy's and scipy's BLAS libraries with kernel set and threads: those on the results
+    path. Others a process may have loaded (a solver wheel's own OpenBLAS, used by the cvxpy
+    reference planner only) are left out: they would make two processes that compute the same
+    bits look different."""
+    import numpy
+    import scipy
+    import scipy.linalg  # noqa: F401  (loads scipy's BLAS)
     from threadpoolctl import threadpool_info
 
+    homes = [Path(m.__file__).resolve().parent for m in (numpy, scipy)]
+    homes += [h.with_name(h.name + ".libs") for h in homes]  # where the wheels keep their libs
     found = []
     for info in threadpool_info():
-        if info.get("user_api") != "blas":
+        library = Path(info.get("filepath", "")).resolve()
+        if info.get("user_api") != "blas" or not any(library.is_relative_to(h) for h in homes):
             continue
         found.append(
             {

@@ -116,3 +116,15 @@ def test_the_blas_pins_decide_the_predictions_bits():
     assert _prediction_digest(late, {"OPENBLAS_CORETYPE": "Sandybridge",
                                      "OPENBLAS_NUM_THREADS": "1"}) != pinned  # fmt: skip
     assert _prediction_digest(late, {"OPENBLAS_NUM_THREADS": "2"}) != pinned
+
+
+def test_a_blas_another_package_loaded_is_not_part_of_the_numerics():
+    """scs (a cvxpy solver: the reference planner only) bundles its own OpenBLAS; loading it
+    must not make this process's numerics differ from a process that did not."""
+    program = (
+        "import icp_pipeline.numerics as n\nbefore = n.effective()['blas']\nimport scs\n"
+        "print(n.effective()['blas'] == before, len(before))"
+    )
+    out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                         check=True)  # fmt: skip
+    assert out.stdout.split() == ["True", "2"]
