@@ -76,7 +76,14 @@ import yaml
 from icp_pipeline import numerics, trust
 from icp_pipeline.instantiate import ConfigError, build_components
 from icp_pipeline.job import JobSpec
-from icp_pipeline.jobdir import TABLES, JobFolder, JobFolderError, expected_logs, read_parquet
+from icp_pipeline.jobdir import (
+    TABLES,
+    JobFolder,
+    JobFolderError,
+    expected_logs,
+    read_parquet,
+    table_difference,
+)
 from icp_pipeline.limits import DEFAULTS as LIMITS
 from icp_pipeline.limits import check_limits
 from icp_pipeline.pipeline import run_case
@@ -516,17 +523,6 @@ def check_cases(
     return merged
 
 
-def _difference(merged: pd.DataFrame, expected: pd.DataFrame) -> str:
-    if len(merged) != len(expected):
-        return f"{len(merged)} rows, the per-case files hold {len(expected)}"
-    if list(merged.columns) != list(expected.columns):
-        return "its columns differ from the per-case files'"
-    changed = [c for c in merged.columns if not merged[c].equals(expected[c])]
-    if changed:
-        return f"column(s) {', '.join(map(str, changed))} differ from the per-case files"
-    return "its column types differ from the per-case files'"
-
-
 def check_merged(
     folder: JobFolder, finished: list[int], report: AuditReport, guard: Confinement
 ) -> None:
@@ -544,7 +540,7 @@ def check_merged(
         expected = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
         if not merged.equals(expected):
             report.problems.append(
-                f"{folder.relative(folder.merged(table))}: {_difference(merged, expected)}"
+                f"{folder.relative(folder.merged(table))}: {table_difference(merged, expected)}"
             )
 
 

@@ -87,6 +87,18 @@ def atomic_write(path: Path, write: Callable[[Path], object]) -> None:
         tmp.unlink(missing_ok=True)
 
 
+def table_difference(merged: pd.DataFrame, expected: pd.DataFrame) -> str:
+    """How a merged table differs from the concatenation of the per-case files it merges."""
+    if len(merged) != len(expected):
+        return f"{len(merged)} rows, the per-case files hold {len(expected)}"
+    if list(merged.columns) != list(expected.columns):
+        return "its columns differ from the per-case files'"
+    changed = [c for c in merged.columns if not merged[c].equals(expected[c])]
+    if changed:
+        return f"column(s) {', '.join(map(str, changed))} differ from the per-case files"
+    return "its column types differ from the per-case files'"
+
+
 def write_parquet(table: pa.Table, path: Path) -> None:
     """Write ``table``, an Arrow table with the pandas metadata of its frame: for
     ``pa.Table.from_pandas(frame, preserve_index=False)`` the file ``frame.to_parquet(path,

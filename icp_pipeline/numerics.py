@@ -54,21 +54,10 @@ PACKAGES = ("numpy", "numba", "llvmlite", "scipy", "osqp", "torch")
 CONTRACT_FIELDS = ("machine", "glibc", "packages", "numpy_targets", "blas", "numba_svml")
 
 
-def pin() -> list[str]:
-    """Set ``PINNED_ENV`` in this process's environment (children inherit it). Returns the
-    variables that were imported too late to act (their library is already loaded)."""
-    late_for = {
-        "NPY_DISABLE_CPU_FEATURES": "numpy",
-        "OPENBLAS_CORETYPE": "numpy",
-        "OPENBLAS_NUM_THREADS": "numpy",
-        "NUMBA_DISABLE_INTEL_SVML": "numba",
-    }
-    late = []
-    for key, value in PINNED_ENV.items():
-        if os.environ.get(key) != value and late_for.get(key) in sys.modules:
-            late.append(key)
-        os.environ[key] = value
-    return late
+def pin() -> None:
+    """Set ``PINNED_ENV`` in this process's environment (its children inherit it). A variable
+    set after its library loaded acts no more: ``effective`` and ``breaches`` tell."""
+    os.environ.update(PINNED_ENV)
 
 
 def _cpu() -> dict:
@@ -152,11 +141,12 @@ def _torch() -> dict | None:
     }
 
 
-def _versions() -> dict[str, str | None]:
+def package_versions(names: tuple[str, ...] = PACKAGES) -> dict[str, str | None]:
+    """The installed version of each distribution in ``names`` (None when absent)."""
     from importlib import metadata
 
     found = {}
-    for name in PACKAGES:
+    for name in names:
         try:
             found[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
@@ -172,7 +162,7 @@ def effective() -> dict:
         "machine": platform.machine(),
         "glibc": "-".join(platform.libc_ver()) or None,
         "cpu": _cpu(),
-        "packages": _versions(),
+        "packages": package_versions(),
         "numpy_targets": _numpy_targets(),
         "blas": [
             {k: b[k] for k in ("library", "version", "architecture", "threads")} for b in _blas()

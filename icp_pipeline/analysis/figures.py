@@ -372,13 +372,8 @@ def per_case_figure(
                 ax.set_xlabel(f"Δ{metric_name} ({unit}")
     icp_label = setting_text(rows[0][1], ("ni", "cs"))
     handles = [
-        plt.Rectangle(
-            (0, 0),
-            1,
-            1,
-            color=style.color("icp"),
-            alpha=0.15,
-            label=f"ICP ({icp_label}) better: Δ = ICP − baseline",
+        style.patch_handle(
+            f"ICP ({icp_label}) better: Δ = ICP − baseline", style.color("icp"), 0.15
         ),
         plt.Line2D(
             [],
@@ -504,10 +499,7 @@ def runtime_figure(stats: pd.DataFrame):
     axes[-1].set_xlim(0, 1.18 * top)
     axes[-1].set_xlabel("mean time per planning step (ms)")
     schemes = [es for es in ("pse", "sse") if (stats["es"] == es).any()]
-    handles = [
-        plt.Rectangle((0, 0), 1, 1, color=style.STAGE_COLORS[s], label=style.STAGE_NAMES[s])
-        for s in used
-    ]
+    handles = [style.patch_handle(style.STAGE_NAMES[s], style.STAGE_COLORS[s], 1.0) for s in used]
     handles.append(
         plt.Line2D(
             [],
@@ -628,9 +620,7 @@ def coverage_tau_figure(
                 [], [], color=style.TARGET, ls=":", lw=0.9, label=f"target 1 − α = {1 - alpha:.2f}"
             )
         )
-    handles.append(
-        plt.Rectangle((0, 0), 1, 1, color=style.GREY, alpha=0.3, label="95 % interval of the mean")
-    )
+    handles.append(style.patch_handle("95 % interval of the mean"))
     if len(schemes) > 1:
         handles += [
             plt.Line2D([], [], color=style.GREY, ls="-", label="PSE"),
@@ -735,16 +725,7 @@ def coverage_radii_figure(
     for ax in axes[:, 0]:
         ax.set_ylim(0, None)  # once every panel of the row is drawn (autoscaled top)
     handles = [style.method_handle(m, marker="") for m in shown]
-    handles.append(
-        plt.Rectangle(
-            (0, 0),
-            1,
-            1,
-            color=style.GREY,
-            alpha=0.3,
-            label="median and interquartile range over cases",
-        )
-    )
+    handles.append(style.patch_handle("median and interquartile range over cases"))
     for method in methods:
         if method not in shown:
             why = "no radii (no predictions)" if method == "orca" else "no finite radius"
@@ -863,16 +844,7 @@ def density_figure(stats: pd.DataFrame, cases: pd.DataFrame, *, es: str = "pse")
         setting = setting_text(first, ("ni", "cs"))
         label = f"{style.name(method)} ({setting})" if setting else style.name(method)
         handles.append(style.method_handle(method, label))
-    handles.append(
-        plt.Rectangle(
-            (0, 0),
-            1,
-            1,
-            color=style.GREY,
-            alpha=0.3,
-            label="95 % interval (SR: Wilson; others: bootstrap)",
-        )
-    )
+    handles.append(style.patch_handle("95 % interval (SR: Wilson; others: bootstrap)"))
     for metric in DENSITY_METRICS:
         for method in shown:
             if method not in drawn_in[metric]:

@@ -18,6 +18,7 @@ from collections.abc import Iterable
 import matplotlib as mpl
 import pandas as pd
 from matplotlib.lines import Line2D
+from matplotlib.patches import Rectangle
 
 ONE_COLUMN = 3.5  # in
 TWO_COLUMNS = 7.0  # in
@@ -200,6 +201,11 @@ def method_handle(method: object, label: str | None = None, **line) -> Line2D:
     style.update(line)
     handle = Line2D([], [], label=label or name(method), **style)
     return tag(handle, method)
+
+
+def patch_handle(label: str, color: str = GREY, alpha: float = 0.3) -> Rectangle:
+    """A filled-square legend handle (a band, a shaded side, a bar stage)."""
+    return Rectangle((0, 0), 1, 1, color=color, alpha=alpha, label=label)
 
 
 def absent(method: object, why: str) -> Line2D:

@@ -142,17 +142,6 @@ def _mode(verify):
     return verify
 
 
-def _difference(merged: pd.DataFrame, expected: pd.DataFrame) -> str:
-    if len(merged) != len(expected):
-        return f"{len(merged)} rows, the per-case files hold {len(expected)}"
-    if list(merged.columns) != list(expected.columns):
-        return "its columns differ from the per-case files'"
-    changed = [str(c) for c in merged.columns if not merged[c].equals(expected[c])]
-    if changed:
-        return f"column(s) {', '.join(changed)} differ from the per-case files"
-    return "its column types differ from the per-case files'"
-
-
 def job_problems(job: str | Path, tables: Sequence[str] = ("cases",)) -> list[str]:
     """Why the merged ``tables`` (``cases``, ``steps``) of job folder ``job`` cannot be trusted,
     one line per finding naming the file (empty: they can).
@@ -171,6 +160,7 @@ def job_problems(job: str | Path, tables: Sequence[str] = ("cases",)) -> list[st
         concat_tables,
         file_sha256,
         read_arrow,
+        table_difference,
     )
     from icp_pipeline.record.manifest import manifest_problems
 
@@ -219,7 +209,7 @@ def job_problems(job: str | Path, tables: Sequence[str] = ("cases",)) -> list[st
             why = [_absolute(folder, p) for k in unfinished for p in folder.case_problems(k)]
             problems.append(
                 f"{path}: disagrees with the per-case files of the {len(finished)} finished "
-                f"case(s) in {folder.root / table}/ ({_difference(frame, want)})"
+                f"case(s) in {folder.root / table}/ ({table_difference(frame, want)})"
                 + (f"; it holds unfinished cases: {'; '.join(why)}" if why else "")
             )
     return problems + described

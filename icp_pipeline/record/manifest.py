@@ -22,7 +22,6 @@ import subprocess
 import sys
 from collections.abc import Iterable
 from datetime import UTC, datetime
-from importlib import metadata
 from pathlib import Path
 
 from icp_pipeline import numerics
@@ -100,16 +99,6 @@ def artefacts(job_dir: Path) -> list[Path]:
         and ".hydra" not in p.parts
         and LOCKS not in p.relative_to(job_dir).parts
     )
-
-
-def _versions() -> dict[str, str | None]:
-    found = {}
-    for name in PACKAGES:
-        try:
-            found[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            found[name] = None
-    return found
 
 
 def _git(root: Path, *args: str) -> str | None:
@@ -222,7 +211,7 @@ def running_provenance() -> dict:
     """The running process's code and environment (computed once per process)."""
     return {
         "code": {**_git_state(), "content_sha256": content_sha256()},
-        "packages": _versions(),
+        "packages": numerics.package_versions(PACKAGES),
         "python": sys.version.split()[0],
         "platform": platform.platform(),
         "host": platform.node(),

@@ -5,8 +5,6 @@ job folder's per-case files or its manifest is refused before any notebook runs,
 import json
 import os
 import shutil
-import subprocess
-import sys
 
 import nbformat
 import pandas as pd
@@ -16,20 +14,9 @@ from icp_pipeline.analysis.__main__ import main as analysis_main
 from icp_pipeline.analysis.tables import AnalysisInputError, check_steps, load_runs
 from icp_pipeline.record.manifest import file_sha256
 
-from ..conftest import REPO_ROOT
+from .test_jobdir import cli
 
 FAST = ["predictor=cv", "humans=3", "ni=1", "cs=2", "progress=false", "record=none"]
-
-
-def cli(*args, module="icp_pipeline", env=None):
-    return subprocess.run(
-        [sys.executable, "-m", module, *map(str, args)],
-        capture_output=True,
-        text=True,
-        cwd=REPO_ROOT,
-        timeout=600,
-        env=env,
-    )
 
 
 @pytest.fixture(scope="module")
