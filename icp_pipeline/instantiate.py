@@ -103,6 +103,7 @@ class JobSchema:
     ni: int = MISSING
     cs: int = MISSING
     es: str = MISSING
+    fallback: str = MISSING
     alpha: float = MISSING
     cases: int = MISSING
     seed: int = MISSING

@@ -52,12 +52,14 @@ COLUMN_DTYPES = {
     "offline_cs": "Int64",
     "saturation": "string",
     "bound_speed": "Float64",
+    "delta_min": "Float64",
     "robot_visible": "boolean",
     "robot_in_predictor": "boolean",
     "correction": "string",
     "gamma_start": "Float64",
     "theta_min": "Float64",
     "feedback_from": "Int64",
+    "relax": "string",
     "fallback": "string",
 }
 _INFERRED = {bool: "boolean", int: "Int64", float: "Float64", str: "string"}
@@ -148,9 +150,10 @@ class JobSpec:
         """Readable settings plus the identity hash (and the shard, when sharded)."""
         method = self.config["method"]
         parts = [self.choices.get("method") or "method"]
-        for key in ("es", "ni", "cs"):
+        for key in ("es", "ni", "cs", "fallback"):
             if key in method:
-                parts.append(f"{key}{method[key]}" if key != "es" else str(method[key]))
+                named = key in ("es", "fallback")  # their values name themselves
+                parts.append(str(method[key]) if named else f"{key}{method[key]}")
         humans = self.config["scenario"].get("humans")
         if humans is not None:
             parts.append(f"h{humans}")

@@ -17,7 +17,7 @@ import pandas as pd
 import pyarrow as pa
 
 from icp_pipeline.eval.metrics import aggregate
-from icp_pipeline.eval.runner import EpisodeResult, result_metrics, run_episode
+from icp_pipeline.eval.runner import FALLBACK_WINDOW, EpisodeResult, result_metrics, run_episode
 from icp_pipeline.instantiate import Components
 from icp_pipeline.job import JobSpec, case_generators
 from icp_pipeline.jobdir import JobFolder, JobFolderError, expected_logs
@@ -32,7 +32,7 @@ from icp_pipeline.record.manifest import (
 )
 
 log = logging.getLogger(__name__)
-FALLBACKS = ("infeasible_solves", "cache_uses", "cache_exhausted", "undersized",
+FALLBACKS = ("infeasible_solves", "fallback_uses", "cache_uses", "cache_exhausted", "undersized",
              "skipped_goal_events")  # fmt: skip
 STAGES = ("predict", "simulate", "predict_calibration", "quantile", "mpc", "orca")
 # Decision fields copied into the steps table as they are.
@@ -42,9 +42,10 @@ STEP_FIELDS = ("mpc_status", "iterations", "mpc_solves", "infeasible_solves", "c
 
 def steps_columns(result: EpisodeResult, case: int) -> dict[str, np.ndarray]:
     """The steps table's own columns, each (P,) for the episode's P planning steps: case, t,
-    MPC status, counters, executed velocity, distance to the nearest human (NaN without
-    humans), radius and calibration size per τ (NaN and 0 where none were computed), stage
-    timings and their total (s). An episode without planning step has no column at all."""
+    MPC status, counters, the fallback that acted (``fallback_acted``, "" for none), executed
+    velocity, distance to the nearest human (NaN without humans), radius, calibration size and
+    the plan's clearance per τ (NaN, 0 and NaN where none were computed), stage timings and
+    their total (s). An episode without planning step has no column at all."""
     planned = [(t, d) for t, d in enumerate(result.decisions) if d.planned]
     if not planned:
         return {}
@@ -58,15 +59,19 @@ def steps_columns(result: EpisodeResult, case: int) -> dict[str, np.ndarray]:
         min_dist = np.full(len(t), np.nan)
     radii = np.full((len(t), T_PRED), np.nan)  # (P, T_PRED)
     sizes = np.zeros((len(t), T_PRED), dtype=np.int64)  # (P, T_PRED)
+    clearance = np.full((len(t), T_PRED), np.nan)  # (P, T_PRED)
     for i, d in enumerate(decisions):
         if d.radii is not None:
             radii[i] = d.radii[:T_PRED]
         if d.calibration_n is not None:
             sizes[i] = d.calibration_n[:T_PRED]
+        if d.clearance is not None:
+            clearance[i] = d.clearance[:T_PRED]
     columns = {
         "case": np.full(len(t), case, dtype=np.int64),
         "t": t,
         **{name: _column([getattr(d, name) for d in decisions]) for name in STEP_FIELDS},
+        "fallback_acted": _column([d.fallback for d in decisions]),  # "fallback": the setting
         "vx": velocity[:, 0],
         "vy": velocity[:, 1],
         "min_dist": min_dist,
@@ -74,6 +79,8 @@ def steps_columns(result: EpisodeResult, case: int) -> dict[str, np.ndarray]:
     for j in range(T_PRED):
         columns[f"radius_tau{j + 1}"] = radii[:, j]
         columns[f"n_tau{j + 1}"] = sizes[:, j]
+    for j in range(T_PRED):
+        columns[f"clearance_tau{j + 1}"] = clearance[:, j]
     for stage in STAGES:
         columns[f"time_{stage}"] = _column([d.timings.get(stage, 0.0) for d in decisions])
     columns["time_total"] = _column([sum(d.timings.values()) for d in decisions])
@@ -367,7 +374,9 @@ def format_table(cases: pd.DataFrame) -> str:
         f"{o} {n}" for o, n in cases["outcome"].value_counts().items()
     )
     counts += (
-        f"; infeasible solves {int(cases['infeasible_solves'].sum())}, cache uses "
+        f"; infeasible solves {int(cases['infeasible_solves'].sum())}, fallbacks "
+        f"{int(cases['fallback_uses'].sum())} (collisions within {FALLBACK_WINDOW} frames "
+        f"after one: {int(cases['fallback_collision'].sum())}), cache uses "
         f"{int(cases['cache_uses'].sum())}, exhausted {int(cases['cache_exhausted'].sum())}"
     )
     held = cases.attrs.get("folder_cases", len(cases))

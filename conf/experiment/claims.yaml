@@ -12,6 +12,7 @@ defaults:
 name: claims
 cases: 100
 es: pse
+fallback: cache  # the paper's infeasibility rule (the fallback study compares it with evade)
 progress: false
 
 hydra:

@@ -5,6 +5,7 @@ defaults:
 _target_: icp_pipeline.methods.Acp
 _partial_: true
 es: ${es}
+fallback: ${fallback}
 dt: ${physics.time_step}
 aggregation: mean
 gamma: 0.05
@@ -20,5 +21,6 @@ n_min: 100
 # bound (bound_speed·τ·Δt) | inf (the literal first reconstruction: use with n_min=0).
 saturation: max
 bound_speed: 1.5            # m/s, for saturation=bound
+delta_min: null             # null (SPEC §6) | a floor under δ: the radius stays a window quantile
 offline_cs: ${cs}           # offline calibration episodes (not `cs`: ACP has no online CS)
 robot_in_predictor: true    # offline windows show the invisible robot to the predictor (as OffCP)

@@ -11,4 +11,4 @@ aggregation: max     # the humans' misses of one frame: max (worst human, as ACP
 bound_speed: 1.5     # m/s: radii saturate at B^τ = bound_speed·τ·dt (finite)
 theta_min: 0.0       # m, lowest offset (0: never plan with less than ICP's radius)
 feedback_from: 0     # first frame whose predictions give feedback (0: every frame; 4 = T_obs − 1: full histories only)
-fallback: relax      # infeasible corrected solve: relax (halve, then drop the correction) | nominal (relax, then no margin) | cache (ICP's)
+relax: correction    # infeasible corrected solve, before the fallback: correction (halve, then drop the correction) | margins (that, then no margin) | none (ICP's)

@@ -5,6 +5,7 @@ defaults:
 _target_: icp_pipeline.methods.Icp
 _partial_: true
 es: ${es}
+fallback: ${fallback}
 dt: ${physics.time_step}
 ni: ${ni}
 cs: ${cs}

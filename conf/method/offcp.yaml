@@ -5,6 +5,7 @@ defaults:
 _target_: icp_pipeline.methods.OffCp
 _partial_: true
 es: ${es}
+fallback: ${fallback}
 dt: ${physics.time_step}
 cs: ${cs}
 alpha: ${alpha}

@@ -3,3 +3,4 @@
 defaults:
   - override /method: acp_a
 es: pse
+fallback: cache  # the paper's infeasibility rule

@@ -3,3 +3,4 @@
 defaults:
   - override /method: acp_w
 es: sse
+fallback: cache  # the paper's infeasibility rule

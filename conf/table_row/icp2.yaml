@@ -5,3 +5,4 @@ defaults:
 ni: 3
 cs: 2
 es: pse
+fallback: cache  # the paper's infeasibility rule

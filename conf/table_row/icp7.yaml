@@ -5,3 +5,4 @@ defaults:
 ni: 1
 cs: 8
 es: pse
+fallback: cache  # the paper's infeasibility rule

@@ -4,3 +4,4 @@ defaults:
   - override /method: offcp
 cs: 8
 es: pse
+fallback: cache  # the paper's infeasibility rule

@@ -40,14 +40,16 @@ NOTEBOOKS: tuple[str, ...] = (
     "coverage",
     "claims",
     "windows",
+    "fallback",
 )
 """Notebooks of ``analysis/`` in the order they run."""
 
-OPT_IN_NOTEBOOKS = frozenset({"claims", "windows"})
+OPT_IN_NOTEBOOKS = frozenset({"claims", "windows", "fallback"})
 """Notebooks run only when named in ``--only`` (they need the runs of their own experiment:
-``claims`` reads ``-m experiment=claims``, ``windows`` the calibration-windows study)."""
+``claims`` reads ``-m experiment=claims``, ``windows`` the calibration-windows study,
+``fallback`` ``-m experiment=fallback``)."""
 
-STEP_NOTEBOOKS = frozenset({"runtime", "coverage", "windows"})
+STEP_NOTEBOOKS = frozenset({"runtime", "coverage", "windows", "fallback"})
 """Notebooks that read ``steps.parquet`` besides ``cases.parquet``."""
 
 _PACKAGE_ROOT = Path(icp_pipeline.__file__).resolve().parent

@@ -68,6 +68,7 @@ CONFIG_COLUMNS: tuple[str, ...] = (
     "robot_visible",
     "robot_in_predictor",
     "windows",
+    "fallback",
     "seed",
     "job_hash",
 )
@@ -75,7 +76,7 @@ CONFIG_COLUMNS: tuple[str, ...] = (
 ``job_hash`` covers every other setting that changes results, e.g. ACP's γ or AICP's
 correction, so variants never merge)."""
 _LATER_COLUMNS = (
-    "n_min", "saturation", "robot_visible", "robot_in_predictor", "windows", "job_hash"
+    "n_min", "saturation", "robot_visible", "robot_in_predictor", "windows", "fallback", "job_hash"
 )  # fmt: skip
 """Configuration columns that tables written before they existed lack (read as nulls)."""
 
@@ -622,7 +623,9 @@ def summarise(cases: pd.DataFrame, keys: Sequence[str] = CONFIG_COLUMNS) -> pd.D
         One row per group in paper order: ``keys``, ``label``, ``n_cases``, ``jobs`` (number of
         job folders), ``sr`` and, per metric m of nt/pl/itr/sd/cr, ``m_mean, m_std, m_count``
         (successful cases; SD: successful cases with an intrusion) and ``m_mean_all, m_std_all,
-        m_count_all`` (all cases where defined).
+        m_count_all`` (all cases where defined); ``fallback_uses`` (mean per case) and
+        ``fallback_collisions`` (cases whose collision came within 5 frames after a fallback)
+        where the cases hold them.
     """
     rows = []
     for values, group in cases.groupby(list(keys), dropna=False, sort=False):
@@ -634,6 +637,9 @@ def summarise(cases: pd.DataFrame, keys: Sequence[str] = CONFIG_COLUMNS) -> pd.D
         for m in AGGREGATED_METRICS:
             for col in ("mean", "std", "count", "mean_all", "std_all", "count_all"):
                 row[f"{m}_{col}"] = agg.loc[m, col]
+        if "fallback_uses" in group:
+            row["fallback_uses"] = float(group["fallback_uses"].mean())
+            row["fallback_collisions"] = int(group["fallback_collision"].sum())
         rows.append(row)
     out = pd.DataFrame(rows)
     for k in keys:  # the key columns keep their (nullable) dtypes

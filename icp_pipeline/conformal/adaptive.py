@@ -323,6 +323,7 @@ def acp_step(
     n_min: int = 0,
     saturation: str = "max",
     bounds: ArrayLike | None = None,
+    delta_min: float | None = None,
 ) -> tuple[AciState, NDArray[np.float64]]:
     """One ACP step: update delta from this step's misses, slide the window, compute radii.
 
@@ -362,6 +363,10 @@ def acp_step(
         See :func:`aci_radius`.
     bounds : array_like, shape (T_pred,), optional
         Finite bound per tau for ``saturation="bound"``.
+    delta_min : float in (0, alpha], optional
+        A floor under the updated ``delta`` (None: none, SPEC §6): with it the radius is at most
+        the ``ceil((n + 1)(1 - delta_min))``-th score, never the saturated one while
+        n >= (1 - delta_min) / delta_min.
 
     Returns
     -------
@@ -425,6 +430,10 @@ def acp_step(
             misses = s > r_then[j]
             g = np.count_nonzero(misses) / s.size if aggregation == "mean" else float(misses.any())
             delta[j] += g_step * (a - g)
+    if delta_min is not None:
+        if not 0.0 < delta_min <= a:
+            raise ValueError(f"delta_min must be null or in (0, alpha={a}], got {delta_min!r}")
+        delta = np.maximum(delta, delta_min)
     entries = (*state.window, tuple(scores))
     dropped = entries[: max(0, len(entries) - int(window))]
     radii = np.empty(t_pred, dtype=np.float64)

@@ -19,6 +19,10 @@ from icp_pipeline.sim.crowd import CrowdState, from_scenarios, step, termination
 from icp_pipeline.sim.scenario import Scenario
 
 OUTCOMES = ("reach_goal", "collision", "timeout")
+# Fallbacks that move the robot on something other than a feasible plan (Decision.fallback).
+FALLBACK_MOTIONS = ("cache", "evade")
+# A collision this many frames (T_pred, 1.25 s) or fewer after a fallback acted follows from it.
+FALLBACK_WINDOW = 5
 
 
 class Recorder(Protocol):
@@ -102,6 +106,16 @@ def run_episode(
     )
 
 
+def fallback_collision(result: EpisodeResult) -> bool:
+    """Whether the episode ended in a collision at most FALLBACK_WINDOW frames after a planning
+    step whose fallback (cache or evade) acted: frame T_e - FALLBACK_WINDOW <= t < T_e."""
+    if result.outcome != "collision":
+        return False
+    last = len(result.decisions)  # the collision frame T_e
+    window = result.decisions[max(0, last - FALLBACK_WINDOW) :]
+    return any(d.fallback in FALLBACK_MOTIONS for d in window)
+
+
 def result_metrics(result: EpisodeResult, t_pred: int) -> dict:
     """SPEC §8 metrics of one episode plus its counters (a flat dict, one table row); ``t_pred``
     future frames are checked for an intrusion."""
@@ -155,6 +169,8 @@ def result_metrics(result: EpisodeResult, t_pred: int) -> dict:
         "planning_steps": int(sum(d.planned for d in decisions)),
         "mpc_solves": int(sum(d.mpc_solves for d in decisions)),
         "infeasible_solves": int(sum(d.infeasible_solves for d in decisions)),
+        "fallback_uses": int(sum(d.fallback in FALLBACK_MOTIONS for d in decisions)),
+        "fallback_collision": fallback_collision(result),
         "cache_uses": int(sum(d.cache_use for d in decisions)),
         "cache_exhausted": int(sum(d.cache_exhausted for d in decisions)),
         "undersized": int(sum(d.undersized for d in decisions)),

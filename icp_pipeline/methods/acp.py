@@ -37,8 +37,10 @@ class Acp(MpcMethod):
     n_min: pad a τ's window with the offline scores while it holds fewer than n_min scores (0: no
     padding and no offline calibration); saturation: radius when δ ≤ 0 or the rank exceeds n —
     "max" (largest score of the padded set), "bound" (bound_speed·τ·dt m) or "inf" (the literal
-    reconstruction); calibration, offline_cs, robot_in_predictor: the offline calibration at
-    t = 0, as OffCP's (robot invisible to the simulated humans).
+    reconstruction); delta_min: null (SPEC §6) or a floor under δ, so that the radius stays a
+    quantile of the window and does not jump to the saturated one (the bounded variant of
+    ACP-W, ``method=acp_w_floor``); calibration, offline_cs, robot_in_predictor: the offline
+    calibration at t = 0, as OffCP's (robot invisible to the simulated humans).
 
     uncalibrated_update: whether a miss against a radius that came from an empty calibration
     window (radius 0 before any τ-step score exists, only without padding) updates δ. SPEC §6 read
@@ -55,6 +57,7 @@ class Acp(MpcMethod):
         *,
         es: str = "pse",
         dt: float = 0.25,
+        fallback: str = "cache",
         aggregation: str = "mean",
         gamma: float = 0.05,
         alpha: float = 0.05,
@@ -63,11 +66,12 @@ class Acp(MpcMethod):
         n_min: int = DEFAULT_N_MIN,
         saturation: str = "max",
         bound_speed: float = 1.5,
+        delta_min: float | None = None,
         calibration: CalibrationSimulator | None = None,
         offline_cs: int = 8,
         robot_in_predictor: bool = True,
     ) -> None:
-        super().__init__(predictor, planner, es=es, dt=dt)
+        super().__init__(predictor, planner, es=es, dt=dt, fallback=fallback)
         if aggregation not in AGGREGATIONS:
             raise ValueError(f"aggregation: {aggregation!r} is not one of {AGGREGATIONS}")
         if not gamma > 0:
@@ -87,6 +91,9 @@ class Acp(MpcMethod):
         self.aggregation, self.gamma, self.alpha, self.window = aggregation, gamma, alpha, window
         self.uncalibrated_update = bool(uncalibrated_update)
         self.n_min, self.saturation, self.bound_speed = int(n_min), saturation, float(bound_speed)
+        if delta_min is not None and not 0 < delta_min <= alpha:
+            raise ValueError(f"delta_min: must be null or in (0, alpha={alpha}], got {delta_min}")
+        self.delta_min = None if delta_min is None else float(delta_min)
         self.offline_cs, self.robot_in_predictor = int(offline_cs), bool(robot_in_predictor)
         self.calibration = calibration or CalibrationSimulator(time_step=dt)
 
@@ -152,6 +159,7 @@ class Acp(MpcMethod):
             offline=self.offline,
             n_min=self.n_min,
             saturation=self.saturation,
+            delta_min=self.delta_min,
             bounds=self.bound_speed * self.dt * np.arange(1, t_pred + 1),
         )
         self.lagged.push(t, predictions, ids, radii, self.state.used_n)

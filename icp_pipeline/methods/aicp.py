@@ -13,9 +13,10 @@ calibration of ICP's loop the simulated radii are corrected before the MPC solve
 Where the collisions of a naive inflation came from (SPEC §11, measured, see
 docs/results/beyond.md): an MPC solve made infeasible by larger radii makes ICP fall back to the
 plan cached at the previous planning frame, whose next five steps were never checked against any
-current prediction (ICP constrains only tau = 1..5 of each plan). ``fallback="relax"`` (default)
-instead re-solves with the correction halved, then with ICP's own radii, and only then uses the
-cache. The state (correction, past predictions) lives within one episode.
+current prediction (ICP constrains only tau = 1..5 of each plan). ``relax="correction"``
+(default) instead re-solves with the correction halved, then with ICP's own radii, and only then
+lets the method's ``fallback`` act (the cache, or the evasion checked against the current
+predictions). The state (correction, past predictions) lives within one episode.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ from icp_pipeline.methods.icp import Icp
 from icp_pipeline.plan.plan import Plan, Planner
 from icp_pipeline.predict.base import Predictor
 
-FALLBACKS = ("relax", "nominal", "cache")
+RELAXATIONS = ("correction", "margins", "none")
 RELAX_STEPS = (0.5, 0.0)  # fractions of the correction tried after an infeasible solve
 
 
@@ -58,10 +59,10 @@ class Aicp(Icp):
     B^tau = bound_speed·tau·dt m; theta_min: lowest offset (0: never below ICP's radii);
     feedback_from: first frame whose predictions give feedback (0, the default: every frame — the
     start-up frames' misses raise the margins early, while the robot is still far from the
-    crowd; T_obs - 1 = 4: only predictions made from a full history); fallback: "relax" (an
+    crowd; T_obs - 1 = 4: only predictions made from a full history); relax: "correction" (an
     infeasible corrected solve is retried with the correction halved, then without it) |
-    "nominal" (relax, and then with no margin at all: a fresh plan rather than the stale one) |
-    "cache" (ICP's: follow the cached plan)."""
+    "margins" (that, and then with no margin at all: a fresh plan rather than the fallback) |
+    "none" (ICP's rule); what acts after the retries is the method's ``fallback``."""
 
     name = "aicp"
 
@@ -89,7 +90,8 @@ class Aicp(Icp):
         bound_speed: float = 1.5,
         theta_min: float = 0.0,
         feedback_from: int = 0,
-        fallback: str = "relax",
+        relax: str = "correction",
+        fallback: str = "cache",
     ) -> None:
         super().__init__(
             predictor,
@@ -106,6 +108,7 @@ class Aicp(Icp):
             robot_visible=robot_visible,
             robot_in_predictor=robot_in_predictor,
             windows=windows,
+            fallback=fallback,
         )
         if correction not in CORRECTIONS:
             raise ValueError(f"correction: {correction!r} is not one of {CORRECTIONS}")
@@ -119,12 +122,12 @@ class Aicp(Icp):
             raise ValueError(f"bound_speed: must be > 0, got {bound_speed}")
         if int(feedback_from) != feedback_from or feedback_from < 0:
             raise ValueError(f"feedback_from: must be an integer >= 0, got {feedback_from}")
-        if fallback not in FALLBACKS:
-            raise ValueError(f"fallback: {fallback!r} is not one of {FALLBACKS}")
+        if relax not in RELAXATIONS:
+            raise ValueError(f"relax: {relax!r} is not one of {RELAXATIONS}")
         self.correction, self.gamma, self.aggregation = correction, float(gamma), aggregation
         self.gamma_start = None if gamma_start is None else float(gamma_start)
         self.bound_speed, self.theta_min = float(bound_speed), float(theta_min)
-        self.feedback_from, self.fallback = int(feedback_from), fallback
+        self.feedback_from, self.relax = int(feedback_from), relax
 
     def reset(self, context: EpisodeContext) -> None:
         super().reset(context)
@@ -217,17 +220,17 @@ class Aicp(Icp):
         previous: Plan | None = None,
     ) -> Plan | None:
         plan = super().solve(observation, decision, predictions, radii, previous)
-        if plan is not None or previous is None or self.fallback == "cache":
+        if plan is not None or previous is None or self.relax == "none":
             return plan
-        if np.array_equal(radii, self.base) and self.fallback == "relax":
+        if np.array_equal(radii, self.base) and self.relax == "correction":
             return None  # nothing to relax
-        # infeasible with the corrected radii: relax the correction before the stale cache
+        # infeasible with the corrected radii: relax the correction before the fallback
         steps = [self.base + fraction * (radii - self.base) for fraction in RELAX_STEPS]
-        if self.fallback == "nominal":
-            steps.append(np.zeros_like(radii))  # a fresh plan without margins, still not the cache
+        if self.relax == "margins":
+            steps.append(np.zeros_like(radii))  # a fresh plan without margins
         for relaxed in steps:
             plan = super().solve(observation, decision, predictions, relaxed, previous)
             if plan is not None:
-                decision.radii, decision.cache_use = relaxed, False
+                decision.radii, decision.fallback = relaxed, "relax"
                 return plan
         return None

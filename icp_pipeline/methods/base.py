@@ -54,7 +54,11 @@ class Decision:
     velocity (2,): executed now. planned: an MPC solve (or ORCA decision) ran at this frame.
     predictions (N, T_pred, 2) and radii (T_pred,): the forecast and the conformal radii computed
     at this frame (None where none were computed); plan (H+1, 2) positions of the plan in force;
-    calibration_n (T_pred,) scores per τ behind the radii; counters and per-stage seconds.
+    calibration_n (T_pred,) scores per τ behind the radii; fallback: what acted at a planning
+    step without a feasible plan ("cache", "evade"; AICP's "relax" when a relaxed re-solve gave
+    the plan; "" for none); clearance (T_pred,): at a planning step, the clearance (m) of the
+    motion in force from this step's predictions and the radii last solved with, at τ =
+    1..T_pred (``Planner.clearance``); counters and per-stage seconds.
     """
 
     velocity: np.ndarray
@@ -69,6 +73,8 @@ class Decision:
     infeasible_solves: int = 0
     cache_use: bool = False
     cache_exhausted: bool = False
+    fallback: str = ""
+    clearance: np.ndarray | None = None
     undersized: int = 0
     skipped_goal_events: int = 0
     timings: dict[str, float] = field(default_factory=dict)
@@ -88,8 +94,9 @@ class PlanCache:
     """The plan in force: positions (K, 2) whose first row is where the robot is now.
 
     After a feasible solve the cache is the new plan; each executed step drops its first row.
-    On an infeasible solve the method keeps following the cache (SPEC §3); once it is used up
-    the robot stands still (the authors' code crashes there) and the event is counted.
+    Without a feasible plan the method keeps following the cache (SPEC §3, ``fallback="cache"``)
+    or stores its evasion in it (``"evade"``); once it is used up the robot stands still (the
+    authors' code crashes there) and the event is counted.
     """
 
     def __init__(self, dt: float) -> None:

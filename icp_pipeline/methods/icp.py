@@ -41,6 +41,7 @@ class Icp(MpcMethod):
         *,
         es: str = "pse",
         dt: float = 0.25,
+        fallback: str = "cache",
         calibration: CalibrationSimulator | None = None,
         ni: int = 3,
         cs: int = 8,
@@ -52,7 +53,7 @@ class Icp(MpcMethod):
         robot_in_predictor: bool = True,
         windows: str = "simulated",
     ) -> None:
-        super().__init__(predictor, planner, es=es, dt=dt)
+        super().__init__(predictor, planner, es=es, dt=dt, fallback=fallback)
         check_conformal_args(alpha, undersized, cs)
         if int(ni) != ni or ni < 0:
             raise ValueError(f"ni: must be an integer >= 0, got {ni}")

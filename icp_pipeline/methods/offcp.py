@@ -34,6 +34,7 @@ class OffCp(MpcMethod):
         *,
         es: str = "pse",
         dt: float = 0.25,
+        fallback: str = "cache",
         calibration: CalibrationSimulator | None = None,
         cs: int = 8,
         alpha: float = 0.05,
@@ -41,7 +42,7 @@ class OffCp(MpcMethod):
         robot_in_predictor: bool = True,
         windows: str = "simulated",
     ) -> None:
-        super().__init__(predictor, planner, es=es, dt=dt)
+        super().__init__(predictor, planner, es=es, dt=dt, fallback=fallback)
         check_conformal_args(alpha, undersized, cs)
         self.cs, self.alpha, self.undersized = int(cs), float(alpha), undersized
         self.robot_in_predictor = bool(robot_in_predictor)

@@ -98,3 +98,24 @@ class Planner(Protocol):
         warm-starts the solve. Infeasibility is reported as ``status``, never raised.
         """
         ...
+
+    def evade(
+        self,
+        start: np.ndarray,
+        predictions: np.ndarray,
+        radii: np.ndarray,
+        continuation: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The safe fallback's motion (C+1, 2) when ``solve`` found no plan: the largest
+        clearance from the predicted discs (with ``radii``) within the robot's limits over the
+        C constrained steps; ``continuation`` (K, 2), the plan it would otherwise follow, is
+        one candidate."""
+        ...
+
+    def clearance(
+        self, positions: np.ndarray, predictions: np.ndarray, radii: np.ndarray
+    ) -> np.ndarray:
+        """Clearance (T_pred,) (m) of the motion ``positions`` (K, 2) from the predicted discs
+        at tau = 1..T_pred: distance to the nearest human minus the collision distance and
+        radii[tau - 1]."""
+        ...

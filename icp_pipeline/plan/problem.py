@@ -23,6 +23,7 @@ from icp_pipeline.plan.plan import Plan
 
 __all__ = [
     "Problem",
+    "escape_candidates",
     "escape_guess",
     "finish",
     "infeasible_plan",
@@ -33,6 +34,7 @@ __all__ = [
     "stationary_guess",
     "straight_line_guess",
     "velocity_faces",
+    "worst_gaps",
 ]
 
 # Headings tried by ``escape_guess`` (every 11.25 degrees).
@@ -187,15 +189,10 @@ def stationary_guess(problem: Problem, config: MpcConfig) -> np.ndarray:
     return np.repeat(problem.start[None, :], config.horizon + 1, axis=0)
 
 
-def escape_guess(problem: Problem, config: MpcConfig) -> np.ndarray | None:
-    """A restart point for SCP: the best constant-velocity escape, positions (H+1, 2), or None.
-
-    A plan that satisfies the true collision constraints (with the margin) also satisfies its
-    own tangent half-planes, so linearising there gives a feasible QP. Candidates stand still,
-    or move for the C constrained steps at full or half the limit speed in one of
-    ``_ESCAPE_DIRECTIONS`` directions and then stop; the feasible candidate whose p_C ends
-    nearest the goal wins. None when no candidate clears every disc by the margin.
-    """
+def escape_candidates(problem: Problem, config: MpcConfig) -> np.ndarray:
+    """Constant-velocity motions, positions (K, H+1, 2): standing still (k = 0), or moving for
+    the C constrained steps at full or half the limit speed in one of ``_ESCAPE_DIRECTIONS``
+    directions and then stopping."""
     angles = 2.0 * math.pi * np.arange(_ESCAPE_DIRECTIONS) / _ESCAPE_DIRECTIONS
     directions = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     top_speed = _top_speeds(directions, config)
@@ -203,15 +200,35 @@ def escape_guess(problem: Problem, config: MpcConfig) -> np.ndarray | None:
     velocities = speeds[:, None] * np.concatenate([directions[:1], directions, directions])
     n_steps = problem.clearance.shape[0]
     moving = np.minimum(np.arange(config.horizon + 1), n_steps) * config.dt
-    guesses = problem.start + moving[None, :, None] * velocities[:, None, :]  # (K, H+1, 2)
+    return problem.start + moving[None, :, None] * velocities[:, None, :]
+
+
+def worst_gaps(paths: np.ndarray, problem: Problem) -> np.ndarray:
+    """Clearance min_{i, tau} |p_tau - x_i^tau| - d_tau (K,) of paths (K, >= C+1, 2); +inf
+    without humans."""
+    if problem.n_humans == 0:
+        return np.full(paths.shape[0], np.inf)
+    n_steps = problem.clearance.shape[0]
+    points = paths[:, None, 1 : n_steps + 1]  # (K, 1, C, 2)
+    gaps = np.linalg.norm(points - problem.obstacles[None], axis=-1) - problem.clearance
+    return np.min(gaps, axis=(1, 2))
+
+
+def escape_guess(problem: Problem, config: MpcConfig) -> np.ndarray | None:
+    """A restart point for SCP: the best constant-velocity escape, positions (H+1, 2), or None.
+
+    A plan that satisfies the true collision constraints (with the margin) also satisfies its
+    own tangent half-planes, so linearising there gives a feasible QP. Among the
+    ``escape_candidates`` that clear every disc by the margin, the one whose p_C ends nearest
+    the goal wins. None when no candidate does.
+    """
+    guesses = escape_candidates(problem, config)  # (K, H+1, 2)
     if problem.n_humans == 0:
         return guesses[0]
-    points = guesses[:, None, 1 : n_steps + 1]  # (K, 1, C, 2)
-    gaps = np.linalg.norm(points - problem.obstacles[None], axis=-1) - problem.clearance
-    worst = np.min(gaps, axis=(1, 2)) - config.collision.margin  # (K,)
-    feasible = worst >= 0.0
+    feasible = worst_gaps(guesses, problem) - config.collision.margin >= 0.0
     if not np.any(feasible):
         return None
+    n_steps = problem.clearance.shape[0]
     progress = np.linalg.norm(guesses[:, n_steps] - problem.goal, axis=1)
     return guesses[int(np.argmin(np.where(feasible, progress, np.inf)))]
 

@@ -21,6 +21,7 @@ from icp_pipeline.plan.feasibility import SlackMaximiser
 from icp_pipeline.plan.plan import Plan
 from icp_pipeline.plan.problem import (
     Problem,
+    escape_candidates,
     escape_guess,
     finish,
     infeasible_plan,
@@ -29,6 +30,7 @@ from icp_pipeline.plan.problem import (
     path_guess,
     search_guess,
     straight_line_guess,
+    worst_gaps,
 )
 
 __all__ = ["ConvexSubproblem", "ScpPlanner", "run_scp"]
@@ -127,6 +129,58 @@ class ScpPlanner:
         qp = self._qps[key]
         qp.bind(problem)
         return run_scp(qp, problem, self.config, started, lambda: self._maximiser(key[0]))
+
+    def evade(
+        self,
+        start: np.ndarray,
+        predictions: np.ndarray,
+        radii: np.ndarray,
+        continuation: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The safe fallback's motion when no plan is feasible: positions (C+1, 2), p_0 = start.
+
+        It maximises the clearance min_{i, tau} |p_tau - x_i^tau| - (d + radii[tau - 1]) over
+        the C constrained steps within the velocity limit (``SlackMaximiser``), from the best
+        of standing still, the constant-velocity escapes, the grid search's path of largest
+        clearance (``search_guess`` toward the start) and ``continuation`` (K >= 1, 2), the
+        plan the robot would otherwise follow from ``start``; it stops once the clearance
+        reaches the collision distance d (room enough; farther flight costs progress). An
+        infinite radius, which no motion clears, counts as the largest finite one (0 if none).
+        Shapes as in ``solve``; the goal plays no part.
+        """
+        radii = np.asarray(radii, dtype=np.float64)
+        finite = np.isfinite(radii)
+        radii = np.where(finite, radii, np.max(radii[finite], initial=0.0))
+        problem = make_problem(self.config, start, start, predictions, radii, None)
+        steps = problem.clearance.shape[0]
+        candidates = escape_candidates(problem, self.config)[:, : steps + 1]  # (K, C+1, 2)
+        if problem.n_humans:
+            searched = search_guess(problem, self.config)[0][: steps + 1]
+            candidates = np.concatenate([candidates, searched[None]])
+        if continuation is not None:
+            path = np.asarray(continuation, dtype=np.float64)[: steps + 1]
+            # a plan shorter than C steps stands still at its end, as the cache does
+            path = np.vstack([path, np.repeat(path[-1:], steps + 1 - path.shape[0], axis=0)])
+            path[0] = problem.start
+            candidates = np.concatenate([candidates, path[None]])
+        best = candidates[int(np.argmax(worst_gaps(candidates, problem)))]
+        if problem.n_humans == 0:
+            return best
+        distance = self.config.collision.distance
+        return self._maximiser(problem.n_humans).maximise(problem, best, distance)[0]
+
+    def clearance(
+        self, positions: np.ndarray, predictions: np.ndarray, radii: np.ndarray
+    ) -> np.ndarray:
+        """Clearance (T_pred,) of the motion positions (K, 2) (p_0 first, standing still after
+        its end) at tau = 1..T_pred: min_i |p_tau - x_i^tau| - (d + radii[tau - 1]) (m),
+        negative inside a predicted disc; +inf without humans."""
+        t_pred = predictions.shape[1]
+        at = np.minimum(np.arange(1, t_pred + 1), positions.shape[0] - 1)
+        if predictions.shape[0] == 0:
+            return np.full(t_pred, np.inf)
+        gaps = np.linalg.norm(positions[at][None] - predictions, axis=-1)  # (N, T_pred)
+        return gaps.min(axis=0) - (self.config.collision.distance + np.asarray(radii))
 
     def _maximiser(self, n_humans: int) -> SlackMaximiser:
         """The feasibility phase's QP for N humans, set up on first use."""

@@ -8,8 +8,9 @@ T_pred prediction steps, K plan points):
 - ``/predictions``: frame, positions (N, T_pred, 2) — frames with a forecast
 - ``/plan``: frame, positions (K, 2) of the plan in force — frames with a plan
 - ``/radii``: frame, radii (T_pred,), calibration_n (T_pred,) or null — frames with radii
-- ``/decision``: frame, velocity (2,), planned, mpc_status, iterations,
-  counters {name: int | bool}, timings {stage: s}
+- ``/decision``: frame, velocity (2,), planned, mpc_status, iterations, fallback ("" | "cache"
+  | "evade" | "relax"), clearance (T_pred,) or null, counters {name: int | bool}, timings
+  {stage: s}
 - ``/metrics``: the flat metrics dict, once, at the last frame T_e
 
 - ``/scene``: a ``foxglove.SceneUpdate`` (protobuf, schema from foxglove-sdk) per frame
@@ -106,6 +107,8 @@ SCHEMAS: dict[str, dict] = {
         planned={"type": "boolean"},
         mpc_status={"type": "string"},
         iterations=_INTEGER,
+        fallback={"type": "string"},
+        clearance={"type": ["array", "null"], "items": _NUMBER},
         counters={"type": "object", "additionalProperties": {"type": ["integer", "boolean"]}},
         timings={"type": "object", "additionalProperties": _NUMBER},
     ),
@@ -159,6 +162,8 @@ def frame_messages(t: int, state: CrowdState, decision: Decision) -> dict[str, d
             "planned": decision.planned,
             "mpc_status": decision.mpc_status,
             "iterations": decision.iterations,
+            "fallback": decision.fallback,
+            "clearance": decision.clearance,
             "counters": {name: getattr(decision, name) for name in COUNTERS},
             "timings": decision.timings,
         },

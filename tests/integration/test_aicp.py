@@ -48,7 +48,7 @@ def test_aicp_state_is_reset_per_episode(planner):
 
 
 def test_offset_never_plans_below_icp_radii_with_theta_min_zero(planner):
-    method = Aicp(ConstantVelocity(), planner, dt=DT, ni=1, cs=2, theta_min=0.0, fallback="cache")
+    method = Aicp(ConstantVelocity(), planner, dt=DT, ni=1, cs=2, theta_min=0.0, relax="none")
     seen = []
     original = method.calibrated_radii
 
@@ -78,21 +78,21 @@ def test_aicp_with_a_tiny_step_is_icp(planner):
 @pytest.mark.parametrize(
     "key, value",
     [("correction", "warp"), ("gamma", 0.0), ("aggregation", "median"), ("bound_speed", -1.0),
-     ("feedback_from", -1), ("fallback", "pray"), ("gamma_start", 0.0)],
+     ("feedback_from", -1), ("relax", "pray"), ("fallback", "pray"), ("gamma_start", 0.0)],
 )  # fmt: skip
 def test_bad_aicp_settings_name_the_key(planner, key, value):
     with pytest.raises(ValueError, match=key):
         Aicp(ConstantVelocity(), planner, dt=DT, **{key: value})
 
 
-@pytest.mark.parametrize("fallback", ["relax", "nominal"])
-def test_relaxed_fallback_plans_afresh_instead_of_the_cache(planner, fallback):
+@pytest.mark.parametrize("relax", ["correction", "margins"])
+def test_relaxed_resolve_plans_afresh_instead_of_the_cache(planner, relax):
     """Radii saturated at a large bound make the corrected solves infeasible near humans: the
     relaxed re-solve (ICP's radii, or no margin) keeps a fresh plan where ICP would follow the
     stale cache."""
-    kwargs = dict(dt=DT, ni=1, cs=2, gamma=1.0, bound_speed=6.0, fallback=fallback)
+    kwargs = dict(dt=DT, ni=1, cs=2, gamma=1.0, bound_speed=6.0, relax=relax, fallback="cache")
     relaxed = run(Aicp(ConstantVelocity(), planner, **kwargs), case=5, humans=10)
-    cached = run(Aicp(ConstantVelocity(), planner, **(kwargs | dict(fallback="cache"))), case=5,
+    cached = run(Aicp(ConstantVelocity(), planner, **(kwargs | dict(relax="none"))), case=5,
                  humans=10)  # fmt: skip
     infeasible = sum(d.infeasible_solves for d in cached.decisions)
     assert infeasible > 0  # the scene does make the corrected solves infeasible

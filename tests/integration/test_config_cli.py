@@ -58,6 +58,7 @@ BAD_INPUT = [
     (["++simulator.limits.time_limit=0"], "simulator.limits.time_limit"),
     (["++scenario.v_pref_low=2.0"], "v_pref_low"),
     (["++method.human_goals=psychic"], "method.human_goals"),
+    (["fallback=pray"], "method.fallback"),
     # unknown keys and options
     (["method=teleport"], "method/teleport"),
     (["+method.warp=9"], "method.warp"),

@@ -104,6 +104,9 @@ class RecordingPlanner:
         self.calls.append((start.copy(), goal.copy(), predictions.copy(), radii.copy(), plan))
         return plan
 
+    def __getattr__(self, name):  # evade, clearance: the real planner's
+        return getattr(self.planner, name)
+
 
 def test_icp_resolve_is_pulled_toward_the_previous_plan():
     """Within a planning frame each re-solve (new radii) is regularised to the plan before it:

@@ -135,10 +135,12 @@ def test_calibration_horizon_simulates_the_first_plan_steps_only():
             CalibrationSimulator(horizon=bad)
 
 
-class FirstSolveOnly:
-    """A planner that solves once (a straight 3-point plan) and is infeasible afterwards."""
+class FirstSolveOnly(ScpOsqpPlanner):
+    """A planner that solves once (a straight 3-point plan) and is infeasible afterwards; the
+    real planner's clearance."""
 
     def __init__(self):
+        super().__init__(MpcConfig())
         self.calls = 0
 
     def solve(self, start, goal, predictions, radii, previous=None):

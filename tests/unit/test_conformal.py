@@ -359,6 +359,23 @@ def test_acp_step_rejects_bad_input() -> None:
         acp_step(st, [np.array([]), np.array([])], np.array([1.0, 1.0]), 0.05, 0.1, window=0)
 
 
+def test_acp_step_floor_keeps_delta_up_and_the_radius_a_window_quantile() -> None:
+    """Misses every step drive ACP-W's delta below 0 and the radius to the window's largest
+    score (saturated); with delta_min = 0.01 delta stops there and the radius is the
+    ceil((n+1)(0.99))-th score of the 200 in the window, below the largest."""
+    scores = [np.linspace(0.01, 2.0, 200)]
+    free = floored = AciState.initial(0.05, 1)
+    for _ in range(20):  # each step: every score missed a zero radius
+        free, r_free = acp_step(free, scores, [0.0], 0.01, 0.05, "max", window=1)
+        floored, r_floor = acp_step(floored, scores, [0.0], 0.01, 0.05, "max", window=1,
+                                    delta_min=0.01)  # fmt: skip
+    assert free.delta[0] < 0 and free.saturated[0] and r_free[0] == 2.0
+    assert floored.delta[0] == 0.01 and not floored.saturated[0]
+    assert r_floor[0] == np.sort(scores[0])[math.ceil(201 * 0.99) - 1] < 2.0
+    with pytest.raises(ValueError, match="delta_min"):
+        acp_step(free, scores, [0.0], 0.01, 0.05, "max", delta_min=0.2)
+
+
 def test_acp_step_without_update_keeps_delta_but_fills_the_window():
     state = AciState.initial(0.1, 2)
     scores = [np.array([5.0, 6.0]), np.array([7.0])]
