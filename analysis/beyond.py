@@ -95,7 +95,8 @@ cases["sr"] = cases["success"].astype(float)
 # `coverage` module with analysis/coverage.py)
 AICP_DEFAULTS = {k: v for k, v in yaml.safe_load(Path("conf/method/aicp.yaml").read_text()).items()
                  if k in ("correction", "aggregation", "gamma", "gamma_start", "feedback_from",
-                          "fallback", "theta_min", "bound_speed")}  # fmt: skip
+                          "relax", "theta_min", "bound_speed")}  # fmt: skip
+AICP_DEFAULTS["fallback"] = yaml.safe_load(Path("conf/config.yaml").read_text())["fallback"]
 
 
 def label(row) -> str:
@@ -105,7 +106,9 @@ def label(row) -> str:
         start = row.get("gamma_start")
         start = "" if pd.isna(start) else f", γ₀={start:g}"
         start += ", from frame 0" if row.get("feedback_from") == 0 else ""
-        start += "" if row.get("fallback") == "relax" else f", fallback {row['fallback']}"
+        start += "" if row.get("relax") == AICP_DEFAULTS["relax"] else f", relax {row['relax']}"
+        fallback = row.get("fallback")
+        start += "" if fallback == AICP_DEFAULTS["fallback"] else f", fallback {fallback}"
         name = f"AICP ({row['correction']}, {row['aggregation']}, γ={row['gamma']:g}{start})"
 
         def same(value, wanted) -> bool:
@@ -191,7 +194,7 @@ def tuning_rows(paths: list[str]) -> pd.DataFrame:
         return pd.DataFrame()
     rows = []
     keys = ["method", "simulator", "windows", "correction", "aggregation", "gamma", "gamma_start",
-            "feedback_from", "fallback"]  # fmt: skip
+            "feedback_from", "relax", "fallback"]  # fmt: skip
     keys = [k for k in keys if k in c]
     for key, g in c.groupby(keys, dropna=False):
         setting = dict(zip(keys, key, strict=True))

@@ -21,7 +21,9 @@
 # they have no trend to show. ORCA has no CR (it predicts nothing); the legend says so.
 #
 # The paper's claims to check: OffCP has the lowest CR; ACP-W falls below 0.75 in several
-# 5-human cases; ICP's CR is high and stable for every crowd size.
+# 5-human cases; ICP's CR is high and stable for every crowd size. `density.csv` also gives per
+# configuration the fallback uses per case, the collisions within 5 frames after a fallback and
+# the saturated radii per planning step (issue 26: the study runs both fallbacks).
 
 # %%
 from pathlib import Path
@@ -55,6 +57,14 @@ if left_out and len(trend):
 keys = ["method", "es", "ni", "cs", "humans", "job_hash"]
 bounds = [f"{m}_{s}" for m in F.DENSITY_METRICS for s in ("lo", "hi")]
 stats = stats.merge(intervals[[*keys, *bounds]], on=keys, how="left")
+# Saturated radii per planning step (issue 26; ``undersized`` of steps.parquet: the τ whose
+# radius was the largest score or the bound) and the share of steps with at least one.
+steps = runs.steps()
+steps = steps[steps["job_hash"].isin(stats["job_hash"])]
+saturation = steps.groupby("job_hash")["undersized"].agg(
+    saturated_per_step="mean", steps_saturated=lambda u: float((u > 0).mean())
+)
+stats = stats.merge(saturation, left_on="job_hash", right_index=True, how="left")
 columns = ["line", "humans", "n_cases", "sr", "sr_lo", "sr_hi"]
 for metric in ("cr", "nt", "itr"):
     columns += [
@@ -64,6 +74,7 @@ for metric in ("cr", "nt", "itr"):
         f"{metric}_std",
         f"{metric}_count",
     ]
+columns += ["fallback_uses", "fallback_collisions", "saturated_per_step", "steps_saturated"]
 stats[columns].to_csv(Path(OUT) / "density.csv", index=False)
 stats[columns].round(3)
 

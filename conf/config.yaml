@@ -21,8 +21,9 @@ humans: 10          # humans per episode
 ni: 3               # ICP iterations
 cs: 8               # calibration episodes per iteration (ICP, OffCP)
 es: pse             # execution scheme: pse (5 plan steps, then replan) | sse (replan every step)
-fallback: cache     # MPC methods without a feasible plan: cache (follow the earlier plan, the
-                    # paper's) | evade (the most clearance from the current predictions and radii)
+fallback: evade     # MPC methods without a feasible plan: evade (the most clearance from the
+                    # current predictions and radii) | cache (follow the earlier plan, the paper's;
+                    # Table 1 rows and the claims study); docs/results/fallback/fallback.md
 alpha: 0.05         # miscoverage per prediction step
 cases: 10           # test cases per configuration
 seed: 0             # base seed: case k uses SeedSequence([seed, k])

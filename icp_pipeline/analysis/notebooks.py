@@ -49,7 +49,7 @@ OPT_IN_NOTEBOOKS = frozenset({"claims", "windows", "fallback"})
 ``claims`` reads ``-m experiment=claims``, ``windows`` the calibration-windows study,
 ``fallback`` ``-m experiment=fallback``)."""
 
-STEP_NOTEBOOKS = frozenset({"runtime", "coverage", "windows", "fallback"})
+STEP_NOTEBOOKS = frozenset({"density", "runtime", "coverage", "windows", "fallback"})
 """Notebooks that read ``steps.parquet`` besides ``cases.parquet``."""
 
 _PACKAGE_ROOT = Path(icp_pipeline.__file__).resolve().parent

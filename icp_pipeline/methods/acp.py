@@ -57,7 +57,7 @@ class Acp(MpcMethod):
         *,
         es: str = "pse",
         dt: float = 0.25,
-        fallback: str = "cache",
+        fallback: str = "evade",
         aggregation: str = "mean",
         gamma: float = 0.05,
         alpha: float = 0.05,

@@ -91,7 +91,7 @@ class Aicp(Icp):
         theta_min: float = 0.0,
         feedback_from: int = 0,
         relax: str = "correction",
-        fallback: str = "cache",
+        fallback: str = "evade",
     ) -> None:
         super().__init__(
             predictor,

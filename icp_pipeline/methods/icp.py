@@ -41,7 +41,7 @@ class Icp(MpcMethod):
         *,
         es: str = "pse",
         dt: float = 0.25,
-        fallback: str = "cache",
+        fallback: str = "evade",
         calibration: CalibrationSimulator | None = None,
         ni: int = 3,
         cs: int = 8,

@@ -49,7 +49,7 @@ class MpcMethod:
         *,
         es: str = "pse",
         dt: float = 0.25,
-        fallback: str = "cache",
+        fallback: str = "evade",
     ) -> None:
         if fallback not in FALLBACKS:
             raise ValueError(f"fallback: {fallback!r} is not one of {FALLBACKS}")

@@ -34,7 +34,7 @@ class OffCp(MpcMethod):
         *,
         es: str = "pse",
         dt: float = 0.25,
-        fallback: str = "cache",
+        fallback: str = "evade",
         calibration: CalibrationSimulator | None = None,
         cs: int = 8,
         alpha: float = 0.05,

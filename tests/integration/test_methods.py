@@ -157,7 +157,7 @@ class FirstSolveOnly(ScpOsqpPlanner):
 
 def test_cache_fallback_then_exhausted_cache_stands_still():
     planner = FirstSolveOnly()
-    method = NominalMpc(ConstantVelocity(), planner, es="sse", dt=DT)
+    method = NominalMpc(ConstantVelocity(), planner, es="sse", dt=DT, fallback="cache")
     scenario = circle_crossing(3, case_rng(0, 0))
     state = from_scenarios([scenario], CROWD)
     method.reset(EpisodeContext(scenario.robot_goal, 3, np.random.default_rng(0)))
@@ -236,8 +236,9 @@ def test_bad_method_settings_name_the_key(planner, make, key):
 
 def test_literal_acp_radii_stay_finite_when_uncalibrated_misses_do_not_update(planner):
     def infinite_share(uncalibrated_update):
+        # the literal reconstruction, with the paper's cache fallback
         method = Acp(ConstantVelocity(), planner, es="sse", dt=DT, n_min=0, saturation="inf",
-                     uncalibrated_update=uncalibrated_update)  # fmt: skip
+                     uncalibrated_update=uncalibrated_update, fallback="cache")  # fmt: skip
         result = run(method, case=2, humans=8)
         return np.mean([np.isinf(d.radii).any() for d in result.decisions[6:]])
 
@@ -247,8 +248,10 @@ def test_literal_acp_radii_stay_finite_when_uncalibrated_misses_do_not_update(pl
 
 def test_bounded_acp_radii_are_finite_and_defined_from_the_first_frame(planner):
     """Bounded ACP (SPEC §6 revised): the offline scores of t = 0 define the radii at once (the
-    literal version has radius 0 there), every radius is finite, and few solves fail."""
-    result = run(Acp(ConstantVelocity(), planner, es="pse", dt=DT), case=2, humans=8)
+    literal version has radius 0 there), every radius is finite, and few solves fail (with the
+    paper's cache fallback, as its Table 1 rows: the evasion takes the robot elsewhere)."""
+    acp = Acp(ConstantVelocity(), planner, es="pse", dt=DT, fallback="cache")
+    result = run(acp, case=2, humans=8)
     radii = np.stack([d.radii for d in result.decisions])
     assert np.all(np.isfinite(radii))
     assert np.all(radii[0] > 0) and np.all(np.diff(radii[0]) > 0)  # grow with τ

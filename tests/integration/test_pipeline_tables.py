@@ -43,6 +43,7 @@ def reference_steps(result: EpisodeResult, case: int) -> pd.DataFrame:
             "cache_use": d.cache_use,
             "cache_exhausted": d.cache_exhausted,
             "undersized": d.undersized,
+            "fallback_acted": d.fallback,
             "vx": float(d.velocity[0]),
             "vy": float(d.velocity[1]),
             "min_dist": float(np.linalg.norm(result.humans[t] - result.robot[t], axis=1).min())
@@ -52,6 +53,10 @@ def reference_steps(result: EpisodeResult, case: int) -> pd.DataFrame:
         for j in range(5):
             row[f"radius_tau{j + 1}"] = float(d.radii[j]) if d.radii is not None else np.nan
             row[f"n_tau{j + 1}"] = int(d.calibration_n[j]) if d.calibration_n is not None else 0
+        for j in range(5):
+            row[f"clearance_tau{j + 1}"] = (
+                float(d.clearance[j]) if d.clearance is not None else np.nan
+            )
         for stage in STAGES:
             row[f"time_{stage}"] = d.timings.get(stage, 0.0)
         row["time_total"] = sum(d.timings.values())

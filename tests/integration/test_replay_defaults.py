@@ -19,9 +19,7 @@ from icp_pipeline.replay import main as replay_main
 
 from ..conftest import REPO_ROOT
 
-REFERENCE = (
-    REPO_ROOT / "tests" / "reference_runs" / "icp_pse_ni3_cs8_h6_transformer_orca_6caa25e147"
-)
+REFERENCE = next((REPO_ROOT / "tests" / "reference_runs").glob("icp_*"))  # the one with MCAP logs
 
 
 @pytest.fixture
