@@ -523,6 +523,27 @@ def runtime_figure(stats: pd.DataFrame):
 # --------------------------------------------------------------------------- coverage per τ
 
 
+FALLBACK_STYLES = {"evade": "-", "cache": (0, (4, 2))}  # line style per method.fallback
+FALLBACK_LABELS = {"evade": "fallback: evade", "cache": "fallback: cache (the paper's)"}
+
+
+def fallback_dashes(frame: pd.DataFrame) -> dict:
+    """Line style per ``fallback`` when ``frame`` holds both (issue 26: the methods' colours
+    stay, the fallback is the dash); empty when it holds one, whose lines stay solid."""
+    present = set(frame["fallback"].dropna()) if "fallback" in frame else set()
+    return {f: FALLBACK_STYLES.get(f, "-") for f in sorted(present)} if len(present) > 1 else {}
+
+
+def fallback_handles(dashes: dict) -> list:
+    """Legend entries of ``fallback_dashes``."""
+    from matplotlib.lines import Line2D
+
+    return [
+        Line2D([], [], color=style.GREY, ls=ls, label=FALLBACK_LABELS.get(f, f"fallback: {f}"))
+        for f, ls in dashes.items()
+    ]
+
+
 def coverage_tau_intervals(
     cases: pd.DataFrame, rng: np.random.Generator, n_boot: int = N_BOOT
 ) -> pd.DataFrame:
@@ -580,6 +601,7 @@ def coverage_tau_figure(
     alphas = sorted(per_tau["alpha"].dropna().unique()) if len(per_tau) else []
     humans_all = sorted(per_tau["humans"].dropna().unique()) if len(per_tau) else []
     schemes = [es for es in ("pse", "sse") if (per_tau.get("es") == es).any()]
+    dashes = fallback_dashes(per_tau) if len(schemes) <= 1 else {}  # SSE has the dash otherwise
     any_thin = False
     low = min((1 - a for a in alphas), default=1.0)
     for ax, method in zip(axes.flat, shown, strict=False):
@@ -591,7 +613,7 @@ def coverage_tau_figure(
             hi = row[[f"cr_tau{k}_hi" for k in taus]].to_numpy(float)
             k = humans_all.index(row["humans"]) if row["humans"] in humans_all else 0
             colour = _ramp(method, k, len(humans_all))
-            ls = "--" if row["es"] == "sse" else "-"
+            ls = dashes.get(row["fallback"], "-") if dashes else "--" if row["es"] == "sse" else "-"
             if ref[row.name]:
                 ax.fill_between(taus, lo, hi, color=colour, alpha=0.22, lw=0)
                 line = ax.plot(taus, mean, ls=ls, color=colour, marker=style.marker(method), ms=3)
@@ -626,6 +648,7 @@ def coverage_tau_figure(
             plt.Line2D([], [], color=style.GREY, ls="-", label="PSE"),
             plt.Line2D([], [], color=style.GREY, ls="--", label="SSE"),
         ]
+    handles += fallback_handles(dashes)
     if any_thin:
         handles.append(
             plt.Line2D(
@@ -674,6 +697,7 @@ def coverage_radii_figure(
     with_radii = steps[finite]
     configs = reference_configurations(with_radii, ni, cs) if len(with_radii) else None
     shown = style.ordered(configs["method"]) if configs is not None else []
+    dashes = fallback_dashes(configs) if configs is not None else {}
     panel_keys = []
     if configs is not None:
         columns = [c for c in ("es", "humans") if configs[c].nunique(dropna=True) > 1]
@@ -715,7 +739,9 @@ def coverage_radii_figure(
                 q = q[counts.reindex(q.index) >= max(1, min_share * n_cases)]
                 t = q.index.to_numpy(float) * dt
                 ax.fill_between(t, q[0.25], q[0.75], color=style.color(method), alpha=0.18, lw=0)
-                style.tag(ax.plot(t, q[0.5], color=style.color(method), lw=1.1)[0], method)
+                ls = dashes.get(config["fallback"], "-") if dashes else "-"
+                line = ax.plot(t, q[0.5], color=style.color(method), lw=1.1, ls=ls)
+                style.tag(line[0], method)
             if r == 0:
                 ax.set_title(title or "all runs", loc="left")
             if c == 0:
@@ -725,6 +751,7 @@ def coverage_radii_figure(
     for ax in axes[:, 0]:
         ax.set_ylim(0, None)  # once every panel of the row is drawn (autoscaled top)
     handles = [style.method_handle(m, marker="") for m in shown]
+    handles += fallback_handles(dashes)
     handles.append(style.patch_handle("median and interquartile range over cases"))
     for method in methods:
         if method not in shown:
@@ -788,6 +815,7 @@ def density_figure(stats: pd.DataFrame, cases: pd.DataFrame, *, es: str = "pse")
     methods = style.ordered(cases["method"])
     fig, axes = style.figure(style.TWO_COLUMNS, 4.6, nrows=2, ncols=2, sharex=True)
     xs = sorted(lines["humans"].unique()) if len(lines) else []
+    dashes = fallback_dashes(lines)
     drawn_in: dict[str, set[str]] = {m: set() for m in DENSITY_METRICS}
     for ax, metric in zip(axes.flat, DENSITY_METRICS, strict=True):
         groups = [g for _, g in lines.groupby(line_key, dropna=False, sort=False)]
@@ -807,9 +835,15 @@ def density_figure(stats: pd.DataFrame, cases: pd.DataFrame, *, es: str = "pse")
                 color=style.color(method),
                 alpha=0.07 if method == "orca" else 0.13,
             )
+            ls = dashes.get(group["fallback"].iloc[0], "-") if dashes else "-"
             style.tag(
                 ax.plot(
-                    x, group[metric], color=style.color(method), marker=style.marker(method), ms=3.5
+                    x,
+                    group[metric],
+                    color=style.color(method),
+                    marker=style.marker(method),
+                    ms=3.5,
+                    ls=ls,
                 )[0],
                 method,
             )
@@ -844,6 +878,7 @@ def density_figure(stats: pd.DataFrame, cases: pd.DataFrame, *, es: str = "pse")
         setting = setting_text(first, ("ni", "cs"))
         label = f"{style.name(method)} ({setting})" if setting else style.name(method)
         handles.append(style.method_handle(method, label))
+    handles += fallback_handles(dashes)
     handles.append(style.patch_handle("95 % interval (SR: Wilson; others: bootstrap)"))
     for metric in DENSITY_METRICS:
         for method in shown:
