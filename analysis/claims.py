@@ -15,7 +15,9 @@
 # ICP, blind ICP with and without the robot in the predictor's input, OffCP both ways, bounded
 # ACP-A / ACP-W, nominal MPC, the ORCA robot at 10 humans; ICP at 5 and 20 humans, ACP-W at 5;
 # ICP with CS = 2 / 64 and NI = 1 / 10), in six regimes: predictor {cv, transformer} x test crowd
-# {orca, orca_noisy (goal shifts and end-goal changes), social_force}.
+# {orca, orca_noisy (goal shifts and end-goal changes), social_force}, and a dense regime
+# (issue 26): transformer / orca with the 10-human rows run at 20 humans (claims 3 and 4, which
+# compare crowd sizes, only in the 10-human regimes). Every row keeps the paper's cache fallback.
 #
 # **Statistics.** Case k has the same scenario for every method of a regime and crowd size, so a
 # comparison is the mean over cases of the paired difference, with a percentile bootstrap 95 %
@@ -68,7 +70,17 @@ MARGIN_CR = 0.02  # equivalence margin of "as good as" / "stable" (CR)
 MARGIN_NT = 0.3  # s, non-inferiority margin of "NT not above"
 SEVERAL_LO, SEVERAL_HI = 0.01, 0.03  # "several" cases in a hundred
 CR_WAYS = {"cr": "cr", "cr*": "cr_after_start"}
-REGIMES = [(p, s) for p in ("cv", "transformer") for s in ("orca", "orca_noisy", "social_force")]
+# (predictor, test crowd, crowd size): the six regimes at 10 humans and a dense one (issue 26)
+# with the rows of 10 humans run at 20 (the rows of their own crowd size do not apply there)
+REGIMES = [
+    (p, s, 10) for p in ("cv", "transformer") for s in ("orca", "orca_noisy", "social_force")
+]
+REGIMES.append(("transformer", "orca", 20))
+
+
+def regime_label(predictor: str, simulator: str, humans: int) -> str:
+    return f"{predictor} / {simulator}" + ("" if humans == 10 else f" / {humans} humans")
+
 
 runs = load_runs(RUNS, verify=VERIFY)
 cases = runs.cases
@@ -113,10 +125,16 @@ ROWS = {
 }
 
 
-def select(row: str, predictor: str, simulator: str) -> pd.DataFrame:
+def select(row: str, predictor: str, simulator: str, humans: int = 10) -> pd.DataFrame:
     """Cases (indexed by case) of one configuration in one regime (PSE; the ORCA robot ignores
-    the predictor and the execution scheme). Empty when the study did not run it."""
+    the predictor and the execution scheme); ``humans``: the regime's crowd size, which the rows
+    of 10 humans take (a row of its own crowd size belongs to the 10-human regimes only). Empty
+    when the study did not run it."""
     want = dict(ROWS[row])
+    if humans != 10:
+        if want["humans"] != 10:
+            return cases.iloc[:0].set_index("case")
+        want["humans"] = humans
     mask = (cases["simulator"] == simulator) & (cases["human_goals"].fillna("true") == "true")
     if want["method"] != "orca":
         mask &= (cases["predictor"] == predictor) & (cases["es"] == "pse")
@@ -125,7 +143,7 @@ def select(row: str, predictor: str, simulator: str) -> pd.DataFrame:
     mask = mask.fillna(False).astype(bool)
     picked = cases[mask]
     if picked["job_hash"].nunique() > 1:
-        raise ValueError(f"{row} {predictor}/{simulator}: several configurations match")
+        raise ValueError(f"{row} {predictor}/{simulator}/{humans}: several configurations match")
     return picked.drop_duplicates("case").set_index("case")
 
 
@@ -136,22 +154,23 @@ def select(row: str, predictor: str, simulator: str) -> pd.DataFrame:
 
 # %%
 summary = []
-for predictor, simulator in REGIMES:
+for predictor, simulator, humans in REGIMES:
     for row in ROWS:
-        c = select(row, predictor, simulator)
+        c = select(row, predictor, simulator, humans)
         if c.empty:
             continue
         ok = c[c["success"]]
         solves = c["mpc_solves"].sum()
         summary.append(
             dict(
-                predictor=predictor,
-                simulator=simulator,
+                regime=regime_label(predictor, simulator, humans),
                 row=row,
                 cases=len(c),
                 sr=c["success"].mean(),
                 infeasible=c["infeasible_solves"].sum() / solves if solves else np.nan,
                 cache_uses=int(c["cache_uses"].sum()),
+                fallback_uses=int(c["fallback_uses"].sum()),
+                fallback_collisions=int(c["fallback_collision"].sum()),
                 nt=ok["nt"].mean(),
                 cr=ok["cr"].mean(),
                 cr_star=ok["cr_after_start"].mean(),
@@ -215,13 +234,12 @@ def verdict(kind: str, lo: float, hi: float) -> str:
 records = []
 
 
-def add(claim, predictor, simulator, comparison, metric, kind, stats, n):
+def add(claim, regime, comparison, metric, kind, stats, n):
     mean, lo, hi = stats
     records.append(
         dict(
             claim=claim,
-            predictor=predictor,
-            simulator=simulator,
+            regime=regime_label(*regime),
             comparison=comparison,
             metric=metric,
             n=n,
@@ -233,11 +251,11 @@ def add(claim, predictor, simulator, comparison, metric, kind, stats, n):
     )
 
 
-def compare(claim, p, s, left, right, kind, metrics=CR_WAYS):
-    a, b = select(left, p, s), select(right, p, s)
+def compare(claim, regime, left, right, kind, metrics=CR_WAYS):
+    a, b = select(left, *regime), select(right, *regime)
     for label, column in metrics.items():
         d = paired(a, b, column) if not (a.empty or b.empty) else np.empty(0)
-        add(claim, p, s, f"{left} − {right}", label, kind, boot_mean(d), len(d))
+        add(claim, regime, f"{left} − {right}", label, kind, boot_mean(d), len(d))
 
 
 C1, C2 = "1. ICP's CR above OffCP's", "2. ICP's CR above ACP's (PSE)"
@@ -246,47 +264,47 @@ C5, C6 = "5. CS = 2 as good as CS = 64", "6. NI = 1 as good as NI = 10"
 C7 = "7. ICP's NT not above the CP baselines'"
 C8 = "8. ICP's gain over OffCP is due to interaction awareness"
 
-for p, s in REGIMES:
+for regime in REGIMES:
     for base in ("OffCP", "OffCP (masked)"):
-        compare(C1, p, s, "ICP", base, "above")
+        compare(C1, regime, "ICP", base, "above")
     for base in ("ACP-A", "ACP-W"):
-        compare(C2, p, s, "ICP", base, "above")
-    h5, h20 = select("ICP h5", p, s), select("ICP h20", p, s)
+        compare(C2, regime, "ICP", base, "above")
+    if regime[2] != 10:  # claims 3 and 4 compare crowd sizes: the 10-human regimes hold them
+        h5 = h20 = w5 = pd.DataFrame()
+    else:
+        h5, h20 = select("ICP h5", *regime), select("ICP h20", *regime)
+        w5 = select("ACP-W h5", *regime)
     for label, column in CR_WAYS.items():
         mean, lo, hi, n = unpaired(h20, h5, column) if not (h5.empty or h20.empty) else (
             np.nan, np.nan, np.nan, 0)  # fmt: skip
-        add(C3, p, s, "ICP h20 − ICP h5 (unpaired)", label, "equivalent", (mean, lo, hi), n)
-    w5 = select("ACP-W h5", p, s)
+        add(C3, regime, "ICP h20 − ICP h5 (unpaired)", label, "equivalent", (mean, lo, hi), n)
     for label, column in CR_WAYS.items():
         ok = w5[w5["success"]] if not w5.empty else w5
         below = (ok[column].astype(float) < 0.75).to_numpy(dtype=float) if len(ok) else np.empty(0)
-        add(C4, p, s, "share of ACP-W h5 cases with CR < 0.75", label, "several",
+        add(C4, regime, "share of ACP-W h5 cases with CR < 0.75", label, "several",
             boot_mean(below), len(below))  # fmt: skip
-    compare(C5, p, s, "ICP CS=2", "ICP CS=64", "equivalent")
-    compare(C6, p, s, "ICP NI=1", "ICP NI=10", "equivalent")
+    compare(C5, regime, "ICP CS=2", "ICP CS=64", "equivalent")
+    compare(C6, regime, "ICP NI=1", "ICP NI=10", "equivalent")
     for base in ("OffCP", "ACP-A", "ACP-W"):
-        compare(C7, p, s, "ICP", base, "not_above_nt", {"nt (s)": "nt"})
+        compare(C7, regime, "ICP", base, "not_above_nt", {"nt (s)": "nt"})
     for blind, off in (("blind ICP", "OffCP"), ("blind ICP (masked)", "OffCP (masked)")):
-        icp, bl, of = select("ICP", p, s), select(blind, p, s), select(off, p, s)
+        icp, bl, of = select("ICP", *regime), select(blind, *regime), select(off, *regime)
         for label, column in CR_WAYS.items():
             if icp.empty or bl.empty or of.empty:
                 contrast = f"contrast (ICP − {blind}) − ({blind} − {off})"
-                add(C8, p, s, contrast, label, "above", (np.nan,) * 3, 0)
+                add(C8, regime, contrast, label, "above", (np.nan,) * 3, 0)
                 continue
             tri = icp.join(bl, rsuffix="_b").join(of, rsuffix="_o", how="inner")
             ok = tri["success"] & tri["success_b"] & tri["success_o"]
             x = tri.loc[ok, [column, f"{column}_b", f"{column}_o"]].astype(float).dropna()
             aware, online = x[column] - x[f"{column}_b"], x[f"{column}_b"] - x[f"{column}_o"]
             n = len(x)
-            records.append(dict(claim=C8, predictor=p, simulator=s, comparison=f"ICP − {blind}",
-                                metric=label, n=n, **dict(zip(("mean", "lo", "hi"),
-                                boot_mean(aware.to_numpy()), strict=True)),
-                                verdict="(component)"))  # fmt: skip
-            records.append(dict(claim=C8, predictor=p, simulator=s, comparison=f"{blind} − {off}",
-                                metric=label, n=n, **dict(zip(("mean", "lo", "hi"),
-                                boot_mean(online.to_numpy()), strict=True)),
-                                verdict="(component)"))  # fmt: skip
-            add(C8, p, s, f"contrast (ICP − {blind}) − ({blind} − {off})", label, "above",
+            for part, values in ((f"ICP − {blind}", aware), (f"{blind} − {off}", online)):
+                mean, lo, hi = boot_mean(values.to_numpy())
+                records.append(dict(claim=C8, regime=regime_label(*regime), comparison=part,
+                                    metric=label, n=n, mean=mean, lo=lo, hi=hi,
+                                    verdict="(component)"))  # fmt: skip
+            add(C8, regime, f"contrast (ICP − {blind}) − ({blind} − {off})", label, "above",
                 boot_mean((aware - online).to_numpy()), n)  # fmt: skip
 
 table = pd.DataFrame(records)
@@ -300,7 +318,6 @@ table.round(3)
 
 # %%
 verdicts = table[~table["verdict"].isin(["(component)"])].copy()
-verdicts["regime"] = verdicts["predictor"] + " / " + verdicts["simulator"]
 verdicts["short"] = verdicts["metric"] + ": " + verdicts["verdict"]
 matrix = (
     verdicts.groupby(["claim", "comparison", "regime"], sort=False)["short"]
@@ -349,7 +366,7 @@ lines = [
     "## Verdicts",
     "",
 ]
-regimes = [f"{p} / {s}" for p, s in REGIMES]
+regimes = [regime_label(*regime) for regime in REGIMES]
 lines.append("| claim | comparison | " + " | ".join(regimes) + " |")
 lines.append("|---|---|" + "---|" * len(regimes))
 for (claim, comparison), row in matrix.iterrows():
@@ -357,21 +374,27 @@ for (claim, comparison), row in matrix.iterrows():
     lines.append(f"| {claim} | {comparison} | {cells} |")
 lines += ["", "The intervals behind every verdict are in the detailed tables below.", ""]
 lines += ["## Per configuration (means; SR over all cases, the rest over successful ones)", ""]
-lines.append("| predictor / crowd | row | cases | SR | infeasible | NT | CR | CR* |")
-lines.append("|---|---|---|---|---|---|---|---|")
+lines.append(
+    "*fallbacks*: planning steps without a feasible plan, at which the paper's cache "
+    "fallback acted (the study keeps it); *fb coll.*: collisions within 5 frames after one."
+)
+lines.append("")
+lines.append("| regime | row | cases | SR | infeasible | fallbacks | fb coll. | NT | CR | CR* |")
+lines.append("|---|---|---|---|---|---|---|---|---|---|")
 for _, r in summary.iterrows():
     lines.append(
-        f"| {r['predictor']} / {r['simulator']} | {r['row']} | {r['cases']} | {r['sr']:.2f} | "
-        f"{100 * r['infeasible']:.1f} % | {r['nt']:.2f} | {r['cr']:.3f} | {r['cr_star']:.3f} |"
+        f"| {r['regime']} | {r['row']} | {r['cases']} | {r['sr']:.2f} | "
+        f"{100 * r['infeasible']:.1f} % | {r['fallback_uses']} | {r['fallback_collisions']} | "
+        f"{r['nt']:.2f} | {r['cr']:.3f} | {r['cr_star']:.3f} |"
     )
 lines += ["", "## Every interval", ""]
 for claim, group in table.groupby("claim", sort=True):
     lines += [f"### {claim}", ""]
-    lines.append("| predictor / crowd | comparison | metric | n | mean [lo, hi] | verdict |")
+    lines.append("| regime | comparison | metric | n | mean [lo, hi] | verdict |")
     lines.append("|---|---|---|---|---|---|")
     for _, r in group.iterrows():
         lines.append(
-            f"| {r['predictor']} / {r['simulator']} | {r['comparison']} | {r['metric']} | "
+            f"| {r['regime']} | {r['comparison']} | {r['metric']} | "
             f"{r['n']} | {cell(r)} | {r['verdict']} |"
         )
     lines.append("")

@@ -17,7 +17,7 @@
 #
 # **Statistics.** Case k has the same scenario in every cell of one crowd and crowd size, so each
 # comparison is the mean of per-case differences with a percentile bootstrap 95 % interval
-# (`N_BOOT` resamples of the cases, seeded with `BOOT_SEED`): SR over all cases (success 0/1),
+# (`N_BOOT` resamples of the cases, each comparison's generator seeded with `BOOT_SEED`): SR over all cases (success 0/1),
 # NT and CR* over the cases where both succeeded. A *fallback* is a planning step without a
 # feasible plan at which the cache or the evasion moved the robot; a *fallback collision* a
 # collision at most 5 frames (T_pred, 1.25 s) after one.
@@ -54,7 +54,6 @@ runs = load_runs(RUNS, verify=VERIFY)
 cases = runs.cases
 steps = runs.steps()
 print(runs.summary())
-rng = np.random.default_rng(BOOT_SEED)
 CELLS = sorted(
     {(s, int(h)) for s, h in zip(cases["simulator"], cases["humans"], strict=True)},
     key=lambda cell: (cell[0] != "orca", cell[1]),
@@ -81,6 +80,8 @@ def paired(a: pd.DataFrame, b: pd.DataFrame, column: str, both_succeeded: bool):
     if both_succeeded:
         both = both[both["success_a"] & both["success_b"]]
     d = (both[f"{column}_a"].astype(float) - both[f"{column}_b"].astype(float)).dropna()
+    # a generator per comparison: the same comparison has the same interval in every table
+    rng = np.random.default_rng(BOOT_SEED)
     return (*bootstrap_mean(d.to_numpy(), rng, N_BOOT), len(d))
 
 
@@ -167,6 +168,43 @@ goals["acp_w_goal"] = np.where(goals["humans"] == 20, goals["acp_w_sr"] >= ACP_W
 goals.round(3)
 
 # %% [markdown]
+# ## AICP against ICP at every crowd size, under each fallback
+# (beyond.md measured AICP at 10 humans only.)
+
+# %%
+aicp_rows = []
+for simulator, humans in CELLS:
+    for fallback in FALLBACKS:
+        icp, aicp = (select(m, fallback, simulator, humans) for m in ("icp", "aicp"))
+        if icp.empty or aicp.empty:
+            continue
+        sr = paired(aicp.assign(success_n=aicp["success"]), icp.assign(success_n=icp["success"]),
+                    "success_n", both_succeeded=False)  # fmt: skip
+        cr = paired(aicp, icp, "cr_after_start", both_succeeded=True)
+        nt = paired(aicp, icp, "nt", both_succeeded=True)
+        aicp_rows.append(
+            dict(
+                simulator=simulator,
+                humans=humans,
+                fallback=fallback,
+                sr_icp=icp["success"].mean(),
+                sr_aicp=aicp["success"].mean(),
+                d_sr=sr[0],
+                d_sr_lo=sr[1],
+                d_sr_hi=sr[2],
+                d_cr=cr[0],
+                d_cr_lo=cr[1],
+                d_cr_hi=cr[2],
+                d_nt=nt[0],
+                d_nt_lo=nt[1],
+                d_nt_hi=nt[2],
+                pairs=cr[3],
+            )  # fmt: skip
+        )
+aicp_table = pd.DataFrame(aicp_rows)
+aicp_table.round(3)
+
+# %% [markdown]
 # ## Saturation of the radii (ACP-W, and ACP-W with a floor under δ)
 # Per planning step: the τ whose radius saturated (the largest score of the window, δ ≤ 0 or the
 # rank above n; ``undersized`` of steps.parquet), and the share of planning steps with at least
@@ -247,6 +285,22 @@ for _, g in goals.iterrows():
     )
 lines += [
     "",
+    "## AICP − ICP at every crowd size, under each fallback",
+    "",
+    "Paired over the same cases: SR over all cases, CR* and NT over the cases both reached.",
+    "",
+    "| crowd | humans | fallback | SR ICP | SR AICP | Δ SR | Δ CR* | Δ NT (s) |",
+    "|---|---|---|---|---|---|---|---|",
+]
+for _, r in aicp_table.iterrows():
+    lines.append(
+        f"| {r['simulator']} | {r['humans']} | {r['fallback']} | {r['sr_icp']:.2f} | "
+        f"{r['sr_aicp']:.2f} | {cell(r['d_sr'], r['d_sr_lo'], r['d_sr_hi'], 2)} | "
+        f"{cell(r['d_cr'], r['d_cr_lo'], r['d_cr_hi'])} | "
+        f"{cell(r['d_nt'], r['d_nt_lo'], r['d_nt_hi'], 2)} |"
+    )
+lines += [
+    "",
     "## Saturation of ACP-W's radii, and ACP-W with a floor under δ",
     "",
     "| crowd | humans | method | fallback | saturated τ per step | steps with one | infeasible "
@@ -267,5 +321,6 @@ out.mkdir(parents=True, exist_ok=True)
 table.to_csv(out / "fallback.csv", index=False)
 goals.to_csv(out / "fallback_goals.csv", index=False)
 saturation.to_csv(out / "fallback_saturation.csv", index=False)
+aicp_table.to_csv(out / "fallback_aicp.csv", index=False)
 print("wrote", out / "fallback.md")
 display(Markdown(text))
