@@ -227,6 +227,9 @@ def test_offcp_radii_stay_fixed_and_acp_updates_every_frame(planner):
             lambda p: Acp(ConstantVelocity(), p, es="pse", dt=DT, aggregation="median"),
             "aggregation",
         ),
+        (lambda p: Acp(ConstantVelocity(), p, es="pse", dt=DT, delta_min=0.5), "delta_min"),
+        (lambda p: OffCp(ConstantVelocity(), p, es="pse", dt=DT, fallback="pray"), "fallback"),
+        (lambda p: NominalMpc(ConstantVelocity(), p, dt=DT, fallback="stale"), "fallback"),
     ],
 )
 def test_bad_method_settings_name_the_key(planner, make, key):

@@ -94,6 +94,8 @@ AICP = {
     "bound_speed": 0.1, "theta_min": 0.05, "feedback_from": 4,
 }  # fmt: skip
 ACP_FALLING = ("method=acp_a", "method.gamma=0.5")  # δ moves fast: it falls below α
+WIDE_ROBOT = ("planner.config.collision.robot_radius=1.5",)
+AICP_GROWING = ("method.gamma=1.0", "method.bound_speed=6.0", "humans=10")
 
 ROWS = [
     # scenario: the drawn scenarios (too few tries to place 12 humans: refused)
@@ -155,6 +157,10 @@ ROWS = [
     Row("method.uncalibrated_update", False, "radii", ("method=acp_a", "method.n_min=0")),
     Row("method.saturation", "bound", "radii", ACP_FALLING),
     Row("method.bound_speed", 0.5, "radii", (*ACP_FALLING, "method.saturation=bound")),
+    # the fallback: a robot too wide for the crowd finds no feasible plan; AICP's retries act
+    # when its corrected radii (a large step, a high bound) leave none
+    Row("method.fallback", "cache", "robot", ("method=nominal", *WIDE_ROBOT)),
+    Row("method.relax", "none", "robot", ("method=aicp", *AICP_GROWING)),
     # AICP, with an offset free to fall below ICP's radius
     *rows("method.", AICP, "radii", "method=aicp", "method.theta_min=-0.5"),
     # the ORCA robot: the robot's path (ORCA's time step acts on agents that overlap)
@@ -177,8 +183,6 @@ NOT_PLUMBED = {
     ),
     "planner.config.solver.feasibility_tol": "acts only on a plan violating a true constraint "
     "(the conservative linearisation left none, down to 1e-12, in a short episode)",
-    "method.fallback": "acts only after an infeasible solve (the fallback study's tests)",
-    "method.relax": "acts only after an infeasible corrected solve (the fallback study's tests)",
     **dict.fromkeys(
         (f"method.calibration.goals.{k}" for k in NOT_FOUND_ACTIVE),
         "where a calibration human's new end goal lies: no short closed loop found in which it "
