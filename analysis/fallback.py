@@ -17,10 +17,10 @@
 #
 # **Statistics.** Case k has the same scenario in every cell of one crowd and crowd size, so each
 # comparison is the mean of per-case differences with a percentile bootstrap 95 % interval
-# (`N_BOOT` resamples of the cases, each comparison's generator seeded with `BOOT_SEED`): SR over all cases (success 0/1),
-# NT and CR* over the cases where both succeeded. A *fallback* is a planning step without a
-# feasible plan at which the cache or the evasion moved the robot; a *fallback collision* a
-# collision at most 5 frames (T_pred, 1.25 s) after one.
+# (`N_BOOT` resamples of the cases, each comparison's generator seeded with `BOOT_SEED`): SR over
+# all cases (success 0/1), NT and CR* over the cases where both succeeded. A *fallback* is a
+# planning step without a feasible plan at which the cache or the evasion moved the robot; a
+# *fallback collision* a collision at most 5 frames (T_pred, 1.25 s) after one.
 #
 # **Goals of the default (fixed before the study was run):** in every cell, no fallback collision;
 # the 95 % interval of SR(AICP) − SR(ICP) with a lower bound ≥ −0.03; ACP-W's SR at 20 humans
@@ -44,8 +44,14 @@ VERIFY = True  # check the job folders' merged tables (True: refuse a mismatch, 
 # %%
 N_BOOT, BOOT_SEED = 10_000, 0
 DEFAULT = "evade"  # the fallback whose goals are checked
-METHODS = {"icp": "ICP", "aicp": "AICP", "acp_w": "ACP-W", "acp_w_floor": "ACP-W floor",
-           "acp_a": "ACP-A", "offcp": "OffCP"}  # fmt: skip
+METHODS = {
+    "icp": "ICP",
+    "aicp": "AICP",
+    "acp_w": "ACP-W",
+    "acp_w_floor": "ACP-W floor",
+    "acp_a": "ACP-A",
+    "offcp": "OffCP",
+}
 FALLBACKS = ("cache", "evade")
 AICP_MARGIN = -0.03  # lower bound goal of SR(AICP) - SR(ICP)
 ACP_W_SR = 0.97  # ACP-W's SR goal at 20 humans
@@ -85,6 +91,17 @@ def paired(a: pd.DataFrame, b: pd.DataFrame, column: str, both_succeeded: bool):
     return (*bootstrap_mean(d.to_numpy(), rng, N_BOOT), len(d))
 
 
+def deltas(a: pd.DataFrame, b: pd.DataFrame) -> dict:
+    """a − b per case as ``d_<m>``, ``d_<m>_lo``, ``d_<m>_hi``: SR (``sr``) over all cases, CR*
+    (``cr``) and NT (``nt``) over the cases both reached (``pairs`` of them)."""
+    out = {}
+    for name, column, both in (("sr", "success", False), ("cr", "cr_after_start", True),
+                               ("nt", "nt", True)):  # fmt: skip
+        mean, lo, hi, n = paired(a, b, column, both_succeeded=both)
+        out |= {f"d_{name}": mean, f"d_{name}_lo": lo, f"d_{name}_hi": hi}
+    return out | {"pairs": n}
+
+
 def cell(mean: float, lo: float, hi: float, digits: int = 3) -> str:
     if np.isnan(mean):
         return "—"
@@ -101,10 +118,16 @@ for simulator, humans in CELLS:
         c, e = (select(method, f, simulator, humans) for f in FALLBACKS)
         if c.empty or e.empty:
             continue
-        sr = paired(e.assign(success_n=e["success"]), c.assign(success_n=c["success"]),
-                    "success_n", both_succeeded=False)  # fmt: skip
-        nt = paired(e, c, "nt", both_succeeded=True)
-        cr = paired(e, c, "cr_after_start", both_succeeded=True)
+        counts = {
+            f"{name}_{fallback}": int(frame[column].sum())
+            for fallback, frame in (("cache", c), ("evade", e))
+            for name, column in (
+                ("collisions", "collision"),
+                ("timeouts", "timeout"),
+                ("fallbacks", "fallback_uses"),
+                ("fallback_collisions", "fallback_collision"),
+            )
+        }
         rows.append(
             dict(
                 simulator=simulator,
@@ -113,25 +136,9 @@ for simulator, humans in CELLS:
                 cases=len(c),
                 sr_cache=c["success"].mean(),
                 sr_evade=e["success"].mean(),
-                d_sr=sr[0],
-                d_sr_lo=sr[1],
-                d_sr_hi=sr[2],
-                collisions_cache=int(c["collision"].sum()),
-                collisions_evade=int(e["collision"].sum()),
-                timeouts_cache=int(c["timeout"].sum()),
-                timeouts_evade=int(e["timeout"].sum()),
-                fallbacks_cache=int(c["fallback_uses"].sum()),
-                fallbacks_evade=int(e["fallback_uses"].sum()),
-                fallback_collisions_cache=int(c["fallback_collision"].sum()),
-                fallback_collisions_evade=int(e["fallback_collision"].sum()),
-                d_nt=nt[0],
-                d_nt_lo=nt[1],
-                d_nt_hi=nt[2],
-                d_cr=cr[0],
-                d_cr_lo=cr[1],
-                d_cr_hi=cr[2],
-                pairs=nt[3],
-            )  # fmt: skip
+                **counts,
+                **deltas(e, c),
+            )
         )
 table = pd.DataFrame(rows)
 table.round(3)
@@ -143,8 +150,7 @@ table.round(3)
 goals = []
 for simulator, humans in CELLS:
     icp, aicp = (select(m, DEFAULT, simulator, humans) for m in ("icp", "aicp"))
-    d = paired(aicp.assign(success_n=aicp["success"]), icp.assign(success_n=icp["success"]),
-               "success_n", both_succeeded=False)  # fmt: skip
+    d = paired(aicp, icp, "success", both_succeeded=False)
     here = table[(table["simulator"] == simulator) & (table["humans"] == humans)]
     if here.empty:
         continue
@@ -161,7 +167,7 @@ for simulator, humans in CELLS:
             hi=d[2],
             aicp_goal=bool(d[1] >= AICP_MARGIN),
             acp_w_sr=float(acp_w.iloc[0]) if len(acp_w) else np.nan,
-        )  # fmt: skip
+        )
     )
 goals = pd.DataFrame(goals)
 goals["acp_w_goal"] = np.where(goals["humans"] == 20, goals["acp_w_sr"] >= ACP_W_SR, pd.NA)
@@ -178,10 +184,6 @@ for simulator, humans in CELLS:
         icp, aicp = (select(m, fallback, simulator, humans) for m in ("icp", "aicp"))
         if icp.empty or aicp.empty:
             continue
-        sr = paired(aicp.assign(success_n=aicp["success"]), icp.assign(success_n=icp["success"]),
-                    "success_n", both_succeeded=False)  # fmt: skip
-        cr = paired(aicp, icp, "cr_after_start", both_succeeded=True)
-        nt = paired(aicp, icp, "nt", both_succeeded=True)
         aicp_rows.append(
             dict(
                 simulator=simulator,
@@ -189,17 +191,8 @@ for simulator, humans in CELLS:
                 fallback=fallback,
                 sr_icp=icp["success"].mean(),
                 sr_aicp=aicp["success"].mean(),
-                d_sr=sr[0],
-                d_sr_lo=sr[1],
-                d_sr_hi=sr[2],
-                d_cr=cr[0],
-                d_cr_lo=cr[1],
-                d_cr_hi=cr[2],
-                d_nt=nt[0],
-                d_nt_lo=nt[1],
-                d_nt_hi=nt[2],
-                pairs=cr[3],
-            )  # fmt: skip
+                **deltas(aicp, icp),
+            )
         )
 aicp_table = pd.DataFrame(aicp_rows)
 aicp_table.round(3)
@@ -233,7 +226,7 @@ for simulator, humans in CELLS:
                     timeouts=int(c["timeout"].sum()),
                     cr_star=ok["cr_after_start"].mean(),
                     nt=ok["nt"].mean(),
-                )  # fmt: skip
+                )
             )
 saturation = pd.DataFrame(saturation)
 saturation.round(3)
