@@ -5,7 +5,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-fast lint bench results reference lock clean
+.PHONY: setup demo test test-fast mutation lint bench results reference lock clean
 
 setup: $(STAMP)
 
@@ -29,11 +29,24 @@ lock:
 demo: $(STAMP)
 	$(PY) -m icp_pipeline
 
+# Two pytest-xdist workers (tests that share a module fixture on one of them: tests/conftest.py);
+# PYTEST_WORKERS=0 runs in one process, PYTEST_ARGS adds options (e.g. --basetemp=/tmp/pt).
+PYTEST_WORKERS ?= 2
+PYTEST = $(PY) -m pytest -n $(PYTEST_WORKERS) --dist loadscope $(PYTEST_ARGS)
+
 test: $(STAMP)
-	$(PY) -m pytest tests
+	$(PYTEST) tests
 
 test-fast: $(STAMP)
-	$(PY) -m pytest tests -m "not slow"
+	$(PYTEST) tests -m "not slow"
+
+# Mutation testing (docs/testing.md), not part of CI: mutmut on the bookkeeping modules, a group
+# of modules at a time in scratch copies under runs/mutation, then the hand mutations of the numba
+# kernels; writes runs/mutation/report.md. A full run takes hours (not measured yet);
+# MUTATION_ARGS narrows it, e.g. MUTATION_ARGS="conformal --files icp_pipeline/conformal/quantile.py".
+MUTATION_ARGS ?=
+mutation: $(STAMP)
+	$(PY) mutation/run.py $(MUTATION_ARGS)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

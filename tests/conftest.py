@@ -1,5 +1,7 @@
 """Shared fixtures: tiny synthetic crowds, the reference-data folder."""
 
+import functools
+import re
 from pathlib import Path
 
 import icp_pipeline  # noqa: F401, I001  (first: the numerics contract pins numpy and BLAS)
@@ -21,3 +23,31 @@ def compose_spec(*overrides: str):
     from icp_pipeline.instantiate import compose_spec as compose
 
     return compose(list(overrides))
+
+
+_SHARED_FIXTURE = re.compile(r"""scope\s*=\s*["'](?:module|class|package)["']""")
+
+
+@functools.cache
+def _shares_a_fixture(path: Path) -> bool:
+    """Whether the test file defines a module-, class- or package-scoped fixture."""
+    return path.suffix == ".py" and bool(_SHARED_FIXTURE.search(path.read_text(encoding="utf-8")))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """``pytest -n N --dist loadscope`` (make test): a test file that defines a module- or
+    class-scoped fixture (a trained checkpoint, a sweep, job folders) goes whole to one worker,
+    so the fixture is built once; the tests of every other file go one by one to whichever
+    worker is free (a long file such as test_config_cli.py is split). xdist's own loadgroup
+    cannot be used: with pytest 9 its group marks are silently ignored."""
+    if config.getoption("dist") != "loadscope":
+        return None
+    from xdist.scheduler import LoadScopeScheduling
+
+    class SharedFixtureScheduling(LoadScopeScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            path = nodeid.split("::", 1)[0]
+            return path if _shares_a_fixture(config.rootpath / path) else nodeid
+
+    return SharedFixtureScheduling(config, log)
