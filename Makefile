@@ -57,7 +57,8 @@ bench: $(STAMP)
 # Every generated file of docs/results rebuilt from scratch (fresh runs under RESULTS_RUNS),
 # then stamped with the commit and the seeds (docs/results/PROVENANCE.md). README.md is
 # hand-written and kept; beyond.md is rebuilt by analysis/beyond.py from the runs its header
-# names (its tuning runs are exploratory). About 13 min on a quiet 2-core machine.
+# names (its tuning runs are exploratory). About 13 min on a quiet 2-core machine before the
+# fallback study and the claims' dense regime (issue 26) joined it: add about 20 min.
 RESULTS_RUNS ?= runs/results
 WINDOWS = record=none launcher=joblib cases=100 predictor=transformer,cv simulator=orca,social_force \
 	hydra.sweep.dir=$(RESULTS_RUNS)/windows
@@ -67,12 +68,17 @@ WINDOWS = record=none launcher=joblib cases=100 predictor=transformer,cv simulat
 # shard.count = cases and shard.index = that case run it alone, with the same scenario.
 EPISODE = table_row=icp1,offcp_pse humans=10 cases=100 shard.count=100 record=mcap progress=false \
 	name=episode hydra.sweep.dir=$(RESULTS_RUNS)/episode
+# The claims study's dense regime (issue 26): the 10-human rows at 20 humans, transformer / orca.
+CLAIMS_DENSE = predictor=transformer simulator=orca humans=20 \
+	claim_row=icp,icp_blind,icp_blind_masked,offcp,offcp_masked,acp_a,acp_w,nominal,icp_cs2,icp_ni1,icp_ni10,icp_cs64,orca
 results: $(STAMP)
-	rm -rf $(RESULTS_RUNS) docs/results/table1 docs/results/density docs/results/claims docs/results/windows.* docs/results/PROVENANCE.md
+	rm -rf $(RESULTS_RUNS) docs/results/table1 docs/results/density docs/results/claims docs/results/fallback docs/results/windows.* docs/results/PROVENANCE.md
 	nice $(PY) -m icp_pipeline -m experiment=table1 hydra.sweep.dir=$(RESULTS_RUNS)/table1
 	nice $(PY) -m icp_pipeline -m $(EPISODE) shard.index=$$($(PY) -m icp_pipeline.analysis.episode_case $(RESULTS_RUNS)/table1)
 	nice $(PY) -m icp_pipeline -m experiment=density hydra.sweep.dir=$(RESULTS_RUNS)/density
 	nice $(PY) -m icp_pipeline -m experiment=claims hydra.sweep.dir=$(RESULTS_RUNS)/claims
+	nice $(PY) -m icp_pipeline -m experiment=claims $(CLAIMS_DENSE) hydra.sweep.dir=$(RESULTS_RUNS)/claims_dense
+	nice $(PY) -m icp_pipeline -m experiment=fallback hydra.sweep.dir=$(RESULTS_RUNS)/fallback
 	nice $(PY) -m icp_pipeline -m $(WINDOWS) seed=1 method=icp method.windows=simulated,matched,anchored,both
 	nice $(PY) -m icp_pipeline -m $(WINDOWS) seed=0 method=icp method.windows=simulated,matched
 	nice $(PY) -m icp_pipeline -m $(WINDOWS) seed=1 method=offcp method.windows=simulated,matched,both
@@ -80,7 +86,8 @@ results: $(STAMP)
 	$(PY) -m icp_pipeline.record.episode_figure $(RESULTS_RUNS)/episode/icp_*/logs/*.mcap $(RESULTS_RUNS)/episode/offcp_*/logs/*.mcap \
 		--out docs/results/table1/episode.png --note "$$($(PY) -m icp_pipeline.analysis.episode_case $(RESULTS_RUNS)/table1 --print note)"
 	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/density --out docs/results/density --only table1,density,runtime,coverage
-	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/claims --out docs/results/claims --only claims
+	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/claims $(RESULTS_RUNS)/claims_dense --out docs/results/claims --only claims
+	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/fallback --out docs/results/fallback --only fallback
 	$(PY) -m icp_pipeline.analysis $(RESULTS_RUNS)/windows --out docs/results --only windows
 	rm -f docs/results/*.ipynb docs/results/*/*.ipynb
 	$(PY) -m icp_pipeline.analysis.stamp docs/results --runs $(RESULTS_RUNS)

@@ -53,5 +53,7 @@ cr_pairs: 1.0     # (planning instant, human) pairs CR counts: planning_steps' 0
 infeasible_solves: 0.2  # the claims table prints infeasible solves as a share (0-12 %) of
 cache_uses: 0.2         #   ~20 solves per case: 0.2 per case is 1 % of them; the cache is
 cache_exhausted: 0.2    #   used when a solve is infeasible, so the same bound
+fallback_uses: 0.2      #   and the fallback (cache or evasion) acts after one: the same bound
+fallback_collision: 0.03  # share of cases colliding within 5 frames after a fallback: as collision
 undersized: 1.0   # undersized calibration sets (15-20 per case at CS = 2): about 5 %
 skipped_goal_events: 0.2  # goal changes of the humans skipped: rare, as infeasible solves

@@ -158,7 +158,7 @@ def test_job_folders_carry_readable_settings_and_the_identity_hash(tmp_path):
     out = cli(*FAST, f"hydra.sweep.dir={tmp_path}", "-m", "cs=2,4")
     assert out.returncode == 0, out.stderr
     names = sorted(p.parent.name for p in tmp_path.glob("*/cases.parquet"))
-    assert len(names) == 2 and names[0].startswith("icp_pse_ni1_cs2_h3_cv_orca_")
+    assert len(names) == 2 and names[0].startswith("icp_pse_ni1_cs2_evade_h3_cv_orca_")
     hashes = {pd.read_parquet(tmp_path / n / "cases.parquet")["job_hash"].item() for n in names}
     assert {n.rsplit("_", 1)[1] for n in names} == hashes
 

@@ -231,9 +231,11 @@ def test_png_snapshot_is_fitted_to_the_frame_with_thin_circles_or_why_none(tmp_p
             pad = radius + hr + 1.0  # the circles and a margin
             (x0, y0), (x1, y1) = xy.min(axis=0) - pad, xy.max(axis=0) + pad
             (a0, a1), (b0, b1) = ax.get_xlim(), ax.get_ylim()
+            # fitted: the view holds what the frame shows and at most the margin around it
+            # (whether that is smaller than the arena depends on the episode)
             assert x0 <= a0 and a1 <= x1 and y0 <= b0 and b1 <= y1, (ax.get_xlim(), ax.get_ylim())
-            ax0, ax1, ay0, ay1 = video.scene_bounds(episode)
-            assert (a1 - a0) * (b1 - b0) < 0.8 * (ax1 - ax0) * (ay1 - ay0)  # not the arena
+            (c0, d0), (c1, d1) = xy.min(axis=0), xy.max(axis=0)
+            assert a0 <= c0 and c1 <= a1 and b0 <= d0 and d1 <= b1, (ax.get_xlim(), ax.get_ylim())
             circles = [p for p in ax.patches if isinstance(p, Circle) and not p.get_fill()]
             texts = [ax.get_title(loc="left")]
             texts += [t.get_text() for t in figure.side.get_legend().get_texts()]
