@@ -27,7 +27,7 @@ import scipy.sparse as sp
 
 from icp_pipeline.plan import kernels
 from icp_pipeline.plan.config import MpcConfig
-from icp_pipeline.plan.problem import Problem, velocity_faces
+from icp_pipeline.plan.problem import Problem, velocity_faces, worst_gaps
 
 __all__ = ["SlackMaximiser", "slack"]
 
@@ -43,8 +43,7 @@ _PROGRESS = 1e-7
 
 def slack(path: np.ndarray, problem: Problem) -> float:
     """True clearance min_{i, tau} |p_tau - x_i^tau| - d_tau of path (C+1, 2) (p_0..p_C)."""
-    offsets = path[None, 1:] - problem.obstacles
-    return float(np.min(np.sqrt(np.sum(offsets * offsets, axis=-1)) - problem.clearance))
+    return float(worst_gaps(path[None], problem)[0])
 
 
 class SlackMaximiser:

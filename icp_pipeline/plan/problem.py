@@ -32,6 +32,7 @@ __all__ = [
     "path_guess",
     "search_guess",
     "stationary_guess",
+    "step_gaps",
     "straight_line_guess",
     "velocity_faces",
     "worst_gaps",
@@ -203,15 +204,21 @@ def escape_candidates(problem: Problem, config: MpcConfig) -> np.ndarray:
     return problem.start + moving[None, :, None] * velocities[:, None, :]
 
 
+def step_gaps(points: np.ndarray, humans: np.ndarray, distance: np.ndarray) -> np.ndarray:
+    """Clearance per step (K, T): min_i |p_tau - x_i^tau| - distance[tau] of points (K, T, 2)
+    from humans (N, T, 2) (N >= 1), distance (T,) the required centre distance."""
+    gaps = np.linalg.norm(points[:, None] - humans[None], axis=-1)  # (K, N, T)
+    return np.min(gaps, axis=1) - distance
+
+
 def worst_gaps(paths: np.ndarray, problem: Problem) -> np.ndarray:
     """Clearance min_{i, tau} |p_tau - x_i^tau| - d_tau (K,) of paths (K, >= C+1, 2); +inf
     without humans."""
     if problem.n_humans == 0:
         return np.full(paths.shape[0], np.inf)
     n_steps = problem.clearance.shape[0]
-    points = paths[:, None, 1 : n_steps + 1]  # (K, 1, C, 2)
-    gaps = np.linalg.norm(points - problem.obstacles[None], axis=-1) - problem.clearance
-    return np.min(gaps, axis=(1, 2))
+    points = paths[:, 1 : n_steps + 1]  # (K, C, 2)
+    return np.min(step_gaps(points, problem.obstacles, problem.clearance), axis=1)
 
 
 def escape_guess(problem: Problem, config: MpcConfig) -> np.ndarray | None:

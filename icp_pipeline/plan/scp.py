@@ -29,6 +29,7 @@ from icp_pipeline.plan.problem import (
     make_problem,
     path_guess,
     search_guess,
+    step_gaps,
     straight_line_guess,
     worst_gaps,
 )
@@ -176,11 +177,11 @@ class ScpPlanner:
         its end) at tau = 1..T_pred: min_i |p_tau - x_i^tau| - (d + radii[tau - 1]) (m),
         negative inside a predicted disc; +inf without humans."""
         t_pred = predictions.shape[1]
-        at = np.minimum(np.arange(1, t_pred + 1), positions.shape[0] - 1)
         if predictions.shape[0] == 0:
             return np.full(t_pred, np.inf)
-        gaps = np.linalg.norm(positions[at][None] - predictions, axis=-1)  # (N, T_pred)
-        return gaps.min(axis=0) - (self.config.collision.distance + np.asarray(radii))
+        at = np.minimum(np.arange(1, t_pred + 1), positions.shape[0] - 1)
+        required = self.config.collision.distance + np.asarray(radii, dtype=np.float64)
+        return step_gaps(positions[at][None], predictions, required)[0]
 
     def _maximiser(self, n_humans: int) -> SlackMaximiser:
         """The feasibility phase's QP for N humans, set up on first use."""
