@@ -44,6 +44,23 @@ def test_this_process_is_within_the_contract():
     assert {b["threads"] for b in current["blas"]} == {1}
 
 
+def test_the_pins_leave_no_numpy_target_above_x86_v3_on_any_cpu():
+    """numpy's build dispatches to targets this CPU may lack (an Intel or AMD machine with
+    AVX-512 has them): every dispatch target of the build, found here or not, is either one
+    the contract allows or disabled by the pins, so every AVX2 machine runs the same loops.
+    Read from the build, not from this CPU."""
+    import numpy as np
+
+    simd = np.show_config(mode="dicts")["SIMD Extensions"]
+    build = set(simd["found"]) | set(simd["not found"])
+    disabled = set(numerics.PINNED_ENV["NPY_DISABLE_CPU_FEATURES"].split())
+    allowed = {t.removeprefix("baseline(").removesuffix(")") for t in numerics.NUMPY_TARGETS}
+    assert build - allowed, "the build has no target above the contract's: nothing to check"
+    assert build - allowed <= disabled, (
+        f"dispatch targets left enabled: {build - allowed - disabled}"
+    )
+
+
 def _effective_in_child(code_before: str, env: dict[str, str]) -> str:
     program = f"{code_before}\nimport icp_pipeline.numerics as n\nprint(n.breaches(n.effective()))"
     out = subprocess.run([sys.executable, "-c", program], env={**os.environ, **env},
